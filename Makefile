@@ -1,0 +1,34 @@
+# Two commands do everything on a fresh Debian 12 machine:  `make table`  and  `make test`.
+VENV   := .venv
+PY     := $(VENV)/bin/python
+STAMP  := $(VENV)/.installed
+
+.PHONY: setup system python test table bench clean
+
+setup: system python
+
+# Vulkan driver for SAPIEN's CPU renderer (Mesa lavapipe >= 24.3 from bookworm-backports).
+system:
+	@bash scripts/setup_vulkan.sh
+
+# The venv is rebuilt only when pyproject.toml changes.
+python: $(STAMP)
+$(STAMP): pyproject.toml
+	@test -x $(PY) || python3 -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q torch==2.13.0
+	$(PY) -m pip install -q -e ".[dev]"
+	@touch $(STAMP)
+
+test: setup
+	$(PY) -m pytest -q
+
+table: setup
+	@if [ -f evaluate.py ]; then $(PY) evaluate.py --table; \
+	else echo "The success-rate table is not built yet: evaluate.py does not exist (see the evaluation issue)."; fi
+
+bench: setup
+	@for b in bench/*.py; do echo "== $$b"; $(PY) $$b || exit 1; done
+
+clean:
+	rm -rf $(VENV) .pytest_cache

@@ -1,0 +1,79 @@
+"""AOTNet's training losses.
+
+Geometric: cross-entropy on the AOT class, MSE on the true AOT's parameters (each mapped to [0, 1]
+within its valid range so that no parameter dominates), MSE on the pose's translation, and the Point2Mesh
+point-to-surface loss of the observed cloud against the predicted AOT through `aot_core`'s
+differentiable structure (it is what constrains the rotation, which symmetric shapes make
+ambiguous for any direct regression).
+Kinematic: cross-entropy on the joint type; `1 - cos` on the revolute axis or prismatic direction;
+L2 on the pivot (in units of the cloud's RMS radius, so that small and large objects weigh the same);
+L1 on the motion amount.
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor
+
+from agents.aotnet import aot_adapter as aot
+from agents.aotnet.data import PRISMATIC, REVOLUTE, GeometricBatch, KinematicBatch
+
+
+def unit_params(names: list[str], template_id: Tensor, params: Tensor) -> Tensor:
+    """Parameters (B, K) of templates `template_id` (B,) mapped to [0, 1] within their valid ranges."""
+    out = torch.zeros_like(params)
+    for i, name in enumerate(names):
+        rows = template_id == i
+        if rows.any():
+            k = aot.template(name).num_params
+            out[rows, :k] = aot.to_unit(name, params[rows, :k])
+    return out
+
+
+def point2mesh_term(names: list[str], template_id: Tensor, params: Tensor, pose: Tensor, cloud: Tensor) -> Tensor:
+    """Mean point-to-surface distance of cloud (B, P, 3) to AOT `template_id` (B,) with
+    params (B, K) and pose (B, 4, 4); a scalar, differentiable in params and pose."""
+    total = cloud.new_zeros(())
+    for i, name in enumerate(names):
+        rows = (template_id == i).nonzero().flatten()
+        if rows.numel():
+            k = aot.template(name).num_params
+            total = total + aot.point2mesh(name, params[rows, :k], pose[rows], cloud[rows]).sum()
+    return total / cloud.shape[0]
+
+
+def geometric_loss(out: dict[str, Tensor], batch: GeometricBatch, names: list[str],
+                   p2m_weight: float = 1.0) -> tuple[Tensor, dict[str, Tensor]]:
+    """The total loss and its terms (`ce`, `param_mse`, `translation_mse`, `point2mesh`)."""
+    rows, tid = torch.arange(batch.cloud.shape[0], device=batch.cloud.device), batch.template_id
+    mask = batch.param_mask.float()
+    target = unit_params(names, tid, batch.params)
+    param_mse = ((out["unit"][rows, tid] - target).pow(2) * mask).sum() / mask.sum().clamp(min=1)
+    pose = out["pose"][rows, tid]
+    translation_mse = (pose[:, :3, 3] - batch.pose[:, :3, 3]).pow(2).sum(-1).mean()
+    p2m = point2mesh_term(names, tid, out["params"][rows, tid], pose, batch.cloud)
+    terms = {"ce": F.cross_entropy(out["logits"], tid), "param_mse": param_mse,
+             "translation_mse": translation_mse, "point2mesh": p2m}
+    total = terms["ce"] + param_mse + translation_mse + p2m_weight * p2m
+    return total, terms
+
+
+def _masked_mean(x: Tensor, mask: Tensor) -> Tensor:
+    return (x * mask).sum() / mask.sum().clamp(min=1)
+
+
+def kinematic_loss(out: dict[str, Tensor], batch: KinematicBatch) -> tuple[Tensor, dict[str, Tensor]]:
+    """The total loss and its terms (`ce`, `axis_cos`, `pivot_l2`, `direction_cos`, `amount_l1`)."""
+    rev, pri = (batch.kind == REVOLUTE).float(), (batch.kind == PRISMATIC).float()
+    pivot_target = (batch.pivot - out["centre"]) / out["scale"][:, None]
+    amount_pred = torch.where(batch.kind == REVOLUTE, out["amount"][:, 0], out["amount"][:, 1] / out["scale"])
+    amount_true = torch.where(batch.kind == REVOLUTE, batch.amount, batch.amount / out["scale"])
+    terms = {
+        "ce": F.cross_entropy(out["logits"], batch.kind),
+        "axis_cos": _masked_mean(1 - (out["axis"] * batch.axis).sum(-1), rev),
+        "pivot_l2": _masked_mean((out["pivot_normalized"] - pivot_target).norm(dim=-1), rev),
+        "direction_cos": _masked_mean(1 - (out["direction"] * batch.axis).sum(-1), pri),
+        "amount_l1": (amount_pred - amount_true).abs().mean(),
+    }
+    return sum(terms.values()), terms

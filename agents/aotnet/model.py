@@ -1,0 +1,112 @@
+"""AOTNet's two networks and their checkpoint format.
+
+- `GeometricNet`: one cloud -> which geometric AOT, its parameters and its pose (world frame).
+- `KinematicNet`: (initial, final) clouds, encoded separately by one shared encoder, features
+  concatenated -> revolute or prismatic, axis + pivot or direction, and the motion amount.
+
+Each network normalizes its input itself (so training and perception cannot disagree):
+the geometric net centres the cloud on its centroid (parameters stay metric); the kinematic net
+centres both clouds on the initial cloud's centroid and divides by its RMS radius.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict
+from pathlib import Path
+
+import torch
+from torch import Tensor, nn
+
+from agents.aotnet import aot_adapter as aot
+from agents.aotnet.encoder import EncoderConfig, PointEncoder
+from agents.aotnet.heads import GeometricHeads, KinematicHeads, rotation_6d
+
+
+def rms_radius(cloud: Tensor, centre: Tensor) -> Tensor:
+    """cloud (B, P, 3), centre (B, 3) -> (B,) root-mean-square distance to the centre."""
+    return (cloud - centre[:, None]).pow(2).sum(-1).mean(-1).sqrt().clamp(min=1e-4)
+
+
+class GeometricNet(nn.Module):
+    kind = "geometric"
+
+    def __init__(self, encoder: EncoderConfig = EncoderConfig(), names: list[str] | None = None):
+        super().__init__()
+        self.encoder_cfg = encoder
+        self.names = list(names) if names is not None else aot.geometric_names()
+        self.encoder = PointEncoder(encoder)
+        self.heads = GeometricHeads(self.encoder.out_dim, self.names)
+
+    def forward(self, cloud: Tensor) -> dict[str, Tensor]:
+        """cloud (B, P, 3) world -> logits (B, T), unit/params (B, T, K), pose (B, T, 4, 4) world."""
+        centre = cloud.mean(1)
+        out = self.heads(self.encoder(cloud - centre[:, None]))
+        b, t = out["pose9"].shape[:2]
+        pose = torch.zeros(b, t, 4, 4, device=cloud.device)
+        pose[..., :3, :3] = rotation_6d(out["pose9"][..., :6])
+        pose[..., :3, 3] = centre[:, None] + out["pose9"][..., 6:]
+        pose[..., 3, 3] = 1.0
+        out["pose"] = pose
+        return out
+
+
+class KinematicNet(nn.Module):
+    kind = "kinematic"
+
+    def __init__(self, encoder: EncoderConfig = EncoderConfig(), names: list[str] | None = None):
+        super().__init__()
+        self.encoder_cfg = encoder
+        self.names = ["revolute", "prismatic"]
+        self.encoder = PointEncoder(encoder)
+        self.heads = KinematicHeads(self.encoder.out_dim)
+
+    def forward(self, initial: Tensor, final: Tensor) -> dict[str, Tensor]:
+        """initial, final (B, P, 3) world -> logits (B, 2), axis/direction (B, 3) unit,
+        pivot (B, 3) world, amount (B, 2) [revolute rad, prismatic m], centre (B, 3), scale (B,)."""
+        centre = initial.mean(1)
+        scale = rms_radius(initial, centre)
+        norm = lambda c: (c - centre[:, None]) / scale[:, None, None]  # noqa: E731
+        out = self.heads(self.encoder(norm(initial)), self.encoder(norm(final)))
+        out["pivot_normalized"] = out["pivot"]
+        out["pivot"] = centre + scale[:, None] * out["pivot"]
+        out["amount"] = out["amount"] * torch.stack([torch.ones_like(scale), scale], -1)
+        out["centre"], out["scale"] = centre, scale
+        return out
+
+
+NETS = {"geometric": GeometricNet, "kinematic": KinematicNet}
+
+
+def build(kind: str, encoder: EncoderConfig) -> nn.Module:
+    if kind not in NETS:
+        raise KeyError(f"unknown AOTNet network {kind!r}; valid: {', '.join(NETS)}")
+    return NETS[kind](encoder)
+
+
+def checkpoint_payload(model: nn.Module) -> dict:
+    """What a shipped weights file holds: enough to rebuild the network without its config."""
+    return {"kind": model.kind, "encoder": asdict(model.encoder_cfg), "names": model.names,
+            "state_dict": model.state_dict()}
+
+
+def half_precision(payload: dict) -> dict:
+    """The payload with float tensors stored as float16 (shipped weights: half the bytes; `load_network`
+    loads them back into float32 parameters)."""
+    sd = {k: v.half() if v.is_floating_point() else v for k, v in payload["state_dict"].items()}
+    return payload | {"state_dict": sd, "stored_dtype": "float16"}
+
+
+def load_network(path: str | Path) -> nn.Module:
+    """Rebuild a `GeometricNet` or `KinematicNet` from a weights file or a training checkpoint."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"no AOTNet weights at {path}; train them with "
+                                f"`python -m agents.aotnet.train` (see docs/aotnet.md)")
+    blob = torch.load(path, map_location="cpu", weights_only=False)
+    blob = blob.get("network", blob)  # a training checkpoint nests the payload
+    model = NETS[blob["kind"]](EncoderConfig(**blob["encoder"]), blob["names"])
+    if blob["kind"] == "geometric" and list(blob["names"]) != aot.geometric_names():
+        raise ValueError(f"{path} was trained on templates {blob['names']}, but the AOT library now "
+                         f"has {aot.geometric_names()}; retrain with `python -m agents.aotnet.train`")
+    model.load_state_dict(blob["state_dict"])
+    return model.eval()

@@ -1,0 +1,199 @@
+"""AOTNet's perception pipeline: from a task's initial and final clouds to AOT instances in the world.
+
+    from agents.aotnet.perceive import load_default_model, perceive
+    model = load_default_model()                # shipped weights in agents/aotnet/weights/
+    p = perceive(initial, final, model)         # (N, 3), (M, 3) world-frame float tensors
+    p.kinematic.template, p.kinematic.axis, p.geometric.pose, p.low_confidence, p.latency_s
+
+Steps: (1) segment the moving part by comparing the clouds (`segment.py`); (2) the kinematic net
+on the part's initial and final placements; (3) the geometric net on the part's initial placement
+(optionally, both refined by gradient descent, `refine.py`); (4) everything in the world frame.
+"""
+
+from __future__ import annotations
+
+import time
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from functools import lru_cache
+from pathlib import Path
+
+import torch
+from torch import Tensor
+
+from agents.aotnet.data import KINEMATIC_NAMES, PRISMATIC
+from agents.aotnet.encoder import subsample
+from agents.aotnet.model import GeometricNet, KinematicNet, load_network
+from agents.aotnet.refine import refine, refine_joint
+from agents.aotnet.segment import segment_moving
+
+WEIGHTS_DIR = Path(__file__).resolve().parent / "weights"
+"""Shipped weights: `kinematic.pt` and `geometric.pt` (+ a JSON each saying how they were made)."""
+MIN_MOVING_POINTS = 50
+"""Below this many moving points (in either placement) the result is flagged low-confidence."""
+MIN_TYPE_CONFIDENCE = 0.6
+"""Below this joint-type probability the result is flagged low-confidence."""
+NET_POINTS = 2048
+"""Each segmented placement is resampled to this many points before the networks."""
+PERCEPTION_THREADS = 1
+"""torch intra-op threads during `perceive` (restored after): batch-1 inference on small clouds gains
+little from more, and on a shared 2-core machine 2 threads measured 20x slower (docs/aotnet.md)."""
+
+
+@dataclass
+class KinematicAOT:
+    template: str
+    """`revolute` or `prismatic`."""
+    confidence: float
+    """Softmax probability of `template`."""
+    axis: Tensor
+    """(3,) unit vector: rotation axis (revolute) or translation direction (prismatic), world frame."""
+    pivot: Tensor | None
+    """(3,) a point on the revolute axis, world frame; None for prismatic."""
+    range_estimate: float
+    """Estimated motion from the initial to the final state: radians (revolute) or metres (prismatic)."""
+
+
+@dataclass
+class GeometricAOT:
+    template: str
+    """Name of the geometric AOT in `aot_core`."""
+    confidence: float
+    """Softmax probability of `template`."""
+    params: Tensor
+    """(num_params,) the template's parameters."""
+    pose: Tensor
+    """(4, 4) template -> world."""
+    refined: bool = False
+    """Whether test-time refinement adjusted params and pose."""
+
+
+@dataclass
+class Perception:
+    kinematic: KinematicAOT
+    geometric: GeometricAOT | None
+    """None when no geometric network is loaded."""
+    num_moving_points: int
+    """Moving points found by segmentation (the smaller of the two placements)."""
+    low_confidence: bool
+    """True when the result should not be trusted; `reasons` says why."""
+    reasons: list[str] = field(default_factory=list)
+    latency_s: float = 0.0
+    """Wall time of `perceive` (segmentation + networks [+ refinement])."""
+    moving_mask: Tensor | None = None
+    """(N,) bool: the initial-cloud points segmented as the moving part."""
+
+
+@dataclass
+class AOTNetModels:
+    kinematic: KinematicNet
+    geometric: GeometricNet | None
+
+
+@lru_cache(maxsize=4)
+def load_default_model(weights_dir: Path = WEIGHTS_DIR, require_geometric: bool = False) -> AOTNetModels:
+    """Load (once) the shipped weights from `weights_dir`.
+
+    The kinematic net is required. The geometric net is optional unless `require_geometric`:
+    when its file is missing or was trained on another template set than the installed `aot_core`,
+    `geometric` is None and `perceive` flags its results (kinematics alone still ground a motion).
+    """
+    kinematic = load_network(Path(weights_dir) / "kinematic.pt")
+    try:
+        geometric = load_network(Path(weights_dir) / "geometric.pt")
+    except (FileNotFoundError, ValueError):
+        if require_geometric:
+            raise
+        geometric = None
+    return AOTNetModels(kinematic, geometric)
+
+
+def check_cloud(cloud: Tensor, name: str) -> Tensor:
+    """Validate one (N, 3) cloud; a clear ValueError otherwise."""
+    if not isinstance(cloud, Tensor):
+        cloud = torch.as_tensor(cloud)
+    if cloud.ndim != 2 or cloud.shape[-1] != 3:
+        raise ValueError(f"{name} cloud must have shape (N, 3), got {tuple(cloud.shape)}")
+    if cloud.shape[0] == 0:
+        raise ValueError(f"{name} cloud is empty: render the target object (is the camera pointed at it?)")
+    if not torch.isfinite(cloud).all():
+        raise ValueError(f"{name} cloud has NaN or inf points: drop invalid depth pixels before perception")
+    return cloud.detach().float().cpu()
+
+
+@torch.no_grad()
+def _kinematics(net: KinematicNet, part0: Tensor, part1: Tensor) -> KinematicAOT:
+    out = net(subsample(part0[None], NET_POINTS), subsample(part1[None], NET_POINTS))
+    prob = out["logits"].softmax(-1)[0]
+    kind = int(prob.argmax())
+    if kind == PRISMATIC:
+        return KinematicAOT("prismatic", float(prob[kind]), out["direction"][0], None, float(out["amount"][0, 1]))
+    return KinematicAOT("revolute", float(prob[kind]), out["axis"][0], out["pivot"][0], float(out["amount"][0, 0]))
+
+
+def _geometry(net: GeometricNet, part: Tensor, refine_steps: int) -> GeometricAOT:
+    with torch.no_grad():
+        out = net(subsample(part[None], NET_POINTS))
+    prob = out["logits"].softmax(-1)[0]
+    t = int(prob.argmax())
+    name = net.names[t]
+    k = net.heads.num_params[t]
+    params, pose = out["params"][0, t, :k], out["pose"][0, t]
+    if refine_steps > 0:
+        params, pose = refine(name, params, pose, part, steps=refine_steps)
+    return GeometricAOT(name, float(prob[t]), params, pose, refined=refine_steps > 0)
+
+
+@contextmanager
+def _threads(n: int | None):
+    before = torch.get_num_threads()
+    if n:
+        torch.set_num_threads(n)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
+
+
+def perceive(initial: Tensor, final: Tensor, model: AOTNetModels | None = None,
+             refine_steps: int = 0, threads: int | None = PERCEPTION_THREADS) -> Perception:
+    """AOT instances of the part that moves between `initial` (N, 3) and `final` (M, 3) (world frame).
+
+    Raises ValueError on an empty, NaN or misshapen cloud. With fewer than MIN_MOVING_POINTS moving
+    points it still answers (on whatever it found, or the whole clouds if nothing moved), flagged
+    `low_confidence`. `refine_steps` > 0 turns on test-time refinement (`refine.py`): Chamfer on the
+    joint, Point2Mesh on the geometry. `threads`: torch threads while perceiving (None: leave as is).
+    """
+    with _threads(threads):
+        return _perceive(initial, final, model, refine_steps)
+
+
+def _perceive(initial: Tensor, final: Tensor, model: AOTNetModels | None, refine_steps: int) -> Perception:
+    start = time.perf_counter()
+    initial, final = check_cloud(initial, "initial"), check_cloud(final, "final")
+    model = model if model is not None else load_default_model()
+    seg = segment_moving(initial, final)
+    reasons = []
+    part0, part1 = initial[seg.initial_mask], final[seg.final_mask]
+    if seg.num_moving < MIN_MOVING_POINTS:
+        reasons.append(f"only {seg.num_moving} moving points (< {MIN_MOVING_POINTS}): the part barely "
+                       f"moved or is hidden from the camera")
+        if part0.shape[0] == 0 or part1.shape[0] == 0:
+            part0, part1 = initial, final
+    kin = _kinematics(model.kinematic, part0, part1)
+    if refine_steps > 0:
+        kin.axis, kin.pivot, kin.range_estimate = refine_joint(kin.template, kin.axis, kin.pivot, kin.range_estimate,
+                                                               part0, part1, steps=refine_steps)
+    if kin.confidence < MIN_TYPE_CONFIDENCE:
+        reasons.append(f"joint type {kin.template} has probability {kin.confidence:.2f} < {MIN_TYPE_CONFIDENCE}")
+    geo = None
+    if model.geometric is not None:
+        geo = _geometry(model.geometric, part0, refine_steps)
+    else:
+        reasons.append("no geometric network loaded (see agents/aotnet/weights/)")
+    return Perception(kin, geo, seg.num_moving, bool(reasons), reasons, time.perf_counter() - start,
+                      seg.initial_mask)
+
+
+__all__ = ["perceive", "load_default_model", "Perception", "KinematicAOT", "GeometricAOT", "AOTNetModels",
+           "KINEMATIC_NAMES", "WEIGHTS_DIR"]

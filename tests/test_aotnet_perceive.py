@@ -1,0 +1,105 @@
+"""AOTNet's perception pipeline: segmentation of the moving part, bad input, the Perception record."""
+
+import pytest
+import torch
+
+from agents.aotnet import aot_adapter as aot
+from agents.aotnet import data
+from agents.aotnet.encoder import EncoderConfig
+from agents.aotnet.model import GeometricNet, KinematicNet
+from agents.aotnet.perceive import AOTNetModels, perceive
+from agents.aotnet.segment import segment_moving
+
+TINY = EncoderConfig.preset("tiny")
+
+
+@pytest.fixture(scope="module")
+def models():
+    torch.manual_seed(0)
+    return AOTNetModels(KinematicNet(TINY).eval(), GeometricNet(TINY).eval())
+
+
+def _scene(seed: int, move: bool = True):
+    """A floor (resampled independently in each state, like two renders) under one AOT instance that
+    slides by 1.5 of its size: initial (N, 3), final (M, 3) and the number of part points in each."""
+    g = torch.Generator().manual_seed(seed)
+    tid, params, _, names = data.sample_instances(1, g)
+    name = names[int(tid)]
+    p = params[:, : aot.template(name).num_params]
+    pose = torch.eye(4)[None]
+    size = float(aot.size(name, p))
+    moved = pose.clone()
+    moved[0, :3, 3] = torch.tensor([0.0, 1.5 * size, 0.0]) if move else 0.0
+    cam = aot.cameras(name, p, pose, seed)
+    part0 = aot.render_partial(name, p, pose, cam, 1024, seed)[0]
+    part1 = aot.render_partial(name, p, moved, cam, 1024, seed + 1)[0]
+
+    def floor():
+        u = torch.rand(3000, 3, generator=g) * 4 * size - 1.5 * size
+        u[:, 2] = min(part0[:, 2].min(), part1[:, 2].min()) - 0.01
+        return u
+    return torch.cat([floor(), part0]), torch.cat([floor(), part1]), part0.shape[0]
+
+
+def test_segmentation_recovers_the_moving_part():
+    initial, final, n_part = _scene(3)
+    seg = segment_moving(initial, final)
+    truth = torch.zeros(initial.shape[0], dtype=torch.bool)
+    truth[-n_part:] = True
+    for mask in (seg.initial_mask, seg.final_mask):
+        iou = (mask & truth).sum() / (mask | truth).sum()
+        assert iou > 0.8, float(iou)
+
+
+def test_nothing_moves_when_the_clouds_are_the_same_scene():
+    initial, _, _ = _scene(4)
+    seg = segment_moving(initial, initial + 1e-4 * torch.randn(initial.shape, generator=torch.Generator().manual_seed(0)))
+    assert seg.num_moving < 10
+
+
+def test_perceive_returns_world_frame_aot_instances(models):
+    initial, final, _ = _scene(5)
+    p = perceive(initial, final, models)
+    assert p.kinematic.template in ("revolute", "prismatic")
+    assert 0.0 <= p.kinematic.confidence <= 1.0 and p.kinematic.axis.shape == (3,)
+    assert torch.isclose(p.kinematic.axis.norm(), torch.tensor(1.0), atol=1e-5)
+    assert p.geometric is not None and p.geometric.pose.shape == (4, 4) and p.geometric.params.ndim == 1
+    assert p.num_moving_points >= 50 and p.latency_s > 0
+
+
+@pytest.mark.parametrize("bad, message", [
+    (torch.zeros(0, 3), "empty"),
+    (torch.tensor([[0.0, float("nan"), 0.0]] * 100), "NaN"),
+    (torch.zeros(100, 2), "shape"),
+])
+def test_perceive_rejects_bad_clouds(models, bad, message):
+    good = torch.rand(100, 3)
+    with pytest.raises(ValueError, match=message):
+        perceive(bad, good, models)
+    with pytest.raises(ValueError, match=message):
+        perceive(good, bad, models)
+
+
+def test_too_few_moving_points_gives_a_flagged_result_not_a_crash(models):
+    g = torch.Generator().manual_seed(0)
+    static = torch.rand(2000, 3, generator=g)
+    moved = torch.rand(20, 3, generator=g) * 0.05 + 2.0
+    p = perceive(torch.cat([static, moved]), torch.cat([static, moved + torch.tensor([0.0, 0.0, 0.5])]), models)
+    assert p.low_confidence and any("moving points" in r for r in p.reasons)
+    assert p.num_moving_points < 50
+    p = perceive(static, static, models)  # nothing moved at all
+    assert p.low_confidence and p.num_moving_points == 0
+
+
+def test_perception_encodes_as_the_suites_aot_vector(models):
+    observations = pytest.importorskip("aot_envs.observations", reason="the suite's observation module is absent")
+    from agents.aotnet.perception import perception_to_vector
+
+    initial, final, _ = _scene(6)
+    p = perceive(initial, final, models)
+    layout = observations.aot_vector_layout()
+    vec = perception_to_vector(p, initial[p.moving_mask].mean(0).numpy())
+    assert vec.shape == (layout.dim,)
+    back = observations.decode_aot(layout, vec)
+    assert back["template"] == p.geometric.template and back["joint_type"] == p.kinematic.template
+    assert back["limits"][1] == pytest.approx(p.kinematic.range_estimate, rel=1e-5)

@@ -1,0 +1,329 @@
+"""The shared interaction controller: from a grasp pose and a kinematic model to the env's actions.
+
+Both the oracle and AOTNet's policy drive the gripper with this one class, so that their success
+rates differ only by what they perceive. Its inputs are only:
+
+- a grasp pose `M_g` (4x4, world): the TCP pose at the grasp, TCP z = approach direction (into the
+  part), TCP y = the direction the fingers close along;
+- a `KinematicModel`: revolute (axis, pivot) or prismatic (direction), with the joint's travel;
+- the env observation of each step (`tcp_pose`, `gripper_opening`, `finger_contact`).
+
+It never reads simulator state. Its stages:
+
+1. `pregrasp`: move to `pregrasp_distance` behind the grasp along the approach direction, open;
+2. `approach`: move onto the grasp;
+3. `close`: close the fingers for `close_steps`;
+4. `open`: move along the force direction. The part's travel is estimated from the TCP (the angle
+   about the axis, or the distance along the direction), and the next target is the grasp pose
+   carried `step` further along the joint, so a revolute part is followed on its arc ("re-grounding"
+   the force direction every step);
+5. slips (no finger contact, or the fingers closed on nothing, for `slip_steps` steps) send it back
+   to `pregrasp` with the grasp carried to where the part was last held (at most `max_regrasps`);
+6. `done` once the estimated travel reaches `goal_fraction` of the joint's travel: it holds still.
+
+`mode="press"` is for buttons with a few millimetres of travel: fingers closed, the TCP pushes
+through the grasp point along the force direction by `press_depth_factor` times the travel.
+`mode="hook"` is the fallback where nothing protrudes to pinch: fingers closed, the TCP goes to the
+grasp point (an edge) and drags it along the force direction.
+
+ManiSkill's `pd_ee_delta_pose` action is (dx, dy, dz, rx, ry, rz, gripper) in [-1, 1]: 1 = 0.1 m
+of translation (world axes), rotation 1 = 0.1 rad about world axes but with the sign inverted
+(ManiSkill scales it by `rot_lower = -0.1`), gripper -1 closed, 1 open. The controller lags: a full
+0.1 m command moves the TCP about 4 cm in one step, hence the `gain` on the position error.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+POS_SCALE = 0.1
+"""Metres of TCP translation per unit of action."""
+ROT_SCALE = -0.1
+"""Radians of TCP rotation per unit of action (negative: ManiSkill's sign inversion)."""
+
+
+@dataclass(frozen=True)
+class KinematicModel:
+    """A joint in the world frame. Positive motion (about `axis`, right-handed, or along it) opens."""
+
+    joint_type: str
+    """`revolute` or `prismatic`."""
+    axis: np.ndarray
+    """(3,) unit axis (revolute) or direction of opening (prismatic), world."""
+    pivot: np.ndarray
+    """(3,) a point on the revolute axis, world (ignored for prismatic)."""
+    travel: float
+    """Range of the joint from closed to fully open: radians or metres."""
+
+    def __post_init__(self):
+        if self.joint_type not in ("revolute", "prismatic"):
+            raise ValueError(f"joint_type must be 'revolute' or 'prismatic', got {self.joint_type!r}")
+        axis = np.asarray(self.axis, np.float64)
+        n = np.linalg.norm(axis)
+        if not np.isfinite(axis).all() or n < 1e-8:
+            raise ValueError(f"kinematic axis must be a finite non-zero 3-vector, got {self.axis}")
+        object.__setattr__(self, "axis", axis / n)
+        object.__setattr__(self, "pivot", np.asarray(self.pivot, np.float64))
+        if not (np.isfinite(self.travel) and self.travel > 0):
+            raise ValueError(f"kinematic travel must be positive, got {self.travel}")
+
+    def carry(self, pose: np.ndarray, amount: float) -> np.ndarray:
+        """A pose moved rigidly with the part by `amount` (rad or m) of joint travel: (4, 4)."""
+        out = np.array(pose, np.float64)
+        if self.joint_type == "prismatic":
+            out[:3, 3] += amount * self.axis
+            return out
+        rot = rotation_about(self.axis, amount)
+        out[:3, :3] = rot @ out[:3, :3]
+        out[:3, 3] = rot @ (out[:3, 3] - self.pivot) + self.pivot
+        return out
+
+    def travel_of(self, start: np.ndarray, point: np.ndarray) -> float:
+        """How far the part has moved if a point rigidly attached to it went from `start` to `point`."""
+        if self.joint_type == "prismatic":
+            return float((point - start) @ self.axis)
+        a = start - self.pivot
+        b = point - self.pivot
+        a = a - (a @ self.axis) * self.axis
+        b = b - (b @ self.axis) * self.axis
+        if np.linalg.norm(a) < 1e-6 or np.linalg.norm(b) < 1e-6:
+            return 0.0
+        return float(np.arctan2(np.cross(a, b) @ self.axis, a @ b))
+
+    def force_direction(self, point: np.ndarray) -> np.ndarray:
+        """(3,) unit direction a point of the part moves in when the joint opens."""
+        if self.joint_type == "prismatic":
+            return self.axis
+        d = np.cross(self.axis, point - self.pivot)
+        n = np.linalg.norm(d)
+        return d / n if n > 1e-9 else np.zeros(3)
+
+
+def rotation_about(axis: np.ndarray, angle: float) -> np.ndarray:
+    """Rodrigues rotation matrix: (3, 3)."""
+    x, y, z = axis / np.linalg.norm(axis)
+    k = np.array([[0, -z, y], [z, 0, -x], [-y, x, 0]])
+    return np.eye(3) + np.sin(angle) * k + (1 - np.cos(angle)) * (k @ k)
+
+
+def quat_to_matrix(q: np.ndarray) -> np.ndarray:
+    """(w, x, y, z) quaternion to a (3, 3) rotation."""
+    w, x, y, z = np.asarray(q, np.float64) / np.linalg.norm(q)
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+    ])
+
+
+def rotation_log(rot: np.ndarray) -> np.ndarray:
+    """Rotation vector (axis * angle) of a (3, 3) rotation."""
+    cos = np.clip((np.trace(rot) - 1) / 2, -1.0, 1.0)
+    angle = np.arccos(cos)
+    if angle < 1e-6:
+        return np.zeros(3)
+    v = np.array([rot[2, 1] - rot[1, 2], rot[0, 2] - rot[2, 0], rot[1, 0] - rot[0, 1]])
+    if np.pi - angle < 1e-4:  # near pi: use the symmetric part
+        axis = np.sqrt(np.maximum((np.diag(rot) + 1) / 2, 0))
+        axis *= np.sign(v + 1e-12)
+        return axis / np.linalg.norm(axis) * angle
+    return v / (2 * np.sin(angle)) * angle
+
+
+def tcp_matrix(obs: dict) -> np.ndarray:
+    """The TCP pose of an observation as a (4, 4) matrix."""
+    pose = np.asarray(obs["tcp_pose"], np.float64).reshape(-1)
+    m = np.eye(4)
+    m[:3, :3] = quat_to_matrix(pose[3:7])
+    m[:3, 3] = pose[:3]
+    return m
+
+
+@dataclass
+class ControllerConfig:
+    pregrasp_distance: float = 0.10
+    """Metres behind the grasp (along -approach) where the approach starts."""
+    approach_overshoot: float = 0.01
+    """The approach target is this far past the grasp point, so the fingers wrap the part."""
+    position_tolerance: float = 0.012
+    rotation_tolerance: float = 0.12
+    gain: float = 1.0
+    """Action per unit of (error / POS_SCALE)."""
+    max_move_steps: int = 40
+    """Steps allowed to reach the pre-grasp or the grasp before moving on."""
+    close_steps: int = 8
+    step: float = 0.08
+    """Lead of the opening target along the joint, m of arc (converted to rad for revolute joints)."""
+    goal_fraction: float = 0.92
+    """Stop when the estimated travel reaches this fraction of the joint's travel."""
+    slip_steps: int = 4
+    empty_grip_width: float = 0.004
+    """Fingers closer than this (m) hold nothing."""
+    max_regrasps: int = 3
+    press_depth_factor: float = 2.0
+    """A press pushes this many times the travel past the grasp point."""
+
+
+@dataclass
+class InteractionController:
+    """Stateful controller for one episode: call `act(obs)` each step (see the module docstring)."""
+
+    grasp: np.ndarray
+    kinematics: KinematicModel
+    mode: str = "grasp"
+    """`grasp` (pinch and pull), `press` (buttons) or `hook` (drag an edge with closed fingers)."""
+    config: ControllerConfig = field(default_factory=ControllerConfig)
+
+    def __post_init__(self):
+        if self.mode not in ("grasp", "press", "hook"):
+            raise ValueError(f"mode must be 'grasp', 'press' or 'hook', got {self.mode!r}")
+        self.grasp = np.asarray(self.grasp, np.float64)
+        if self.grasp.shape != (4, 4) or not np.isfinite(self.grasp).all():
+            raise ValueError("grasp must be a finite (4, 4) pose")
+        self.stage = "pregrasp"
+        self.stage_steps = 0
+        self.regrasps = 0
+        self._grasp0 = self.grasp.copy()
+        self._held_at = None  # TCP position when the part was grasped
+        self._travel_at_grasp = 0.0
+        self._travel = 0.0
+        self._slip = 0
+
+    # -------------------------------------------------------------------------------------- #
+    @property
+    def done(self) -> bool:
+        return self.stage == "done"
+
+    @property
+    def estimated_travel(self) -> float:
+        """Joint travel so far, estimated from the TCP while holding the part (rad or m)."""
+        return self._travel
+
+    def _pick_symmetric_grasp(self, tcp: np.ndarray):
+        """A parallel gripper is symmetric under a half turn about its approach axis: take the
+        variant of the grasp nearer the current TCP orientation."""
+        flipped = self.grasp.copy()
+        flipped[:3, :2] *= -1
+        angle = lambda g: np.linalg.norm(rotation_log(g[:3, :3] @ tcp[:3, :3].T))
+        if angle(flipped) < angle(self.grasp):
+            self.grasp = flipped
+            self._grasp0 = flipped.copy()
+
+    def _goal(self) -> float:
+        return self.config.goal_fraction * self.kinematics.travel
+
+    def _set_stage(self, stage: str):
+        self.stage, self.stage_steps = stage, 0
+
+    def _move_to(self, tcp: np.ndarray, target: np.ndarray, gripper: float) -> np.ndarray:
+        pos_err = target[:3, 3] - tcp[:3, 3]
+        rot_err = rotation_log(target[:3, :3] @ tcp[:3, :3].T)
+        a = np.zeros(7, np.float32)
+        a[:3] = np.clip(self.config.gain * pos_err / POS_SCALE, -1, 1)
+        r = rot_err / ROT_SCALE
+        n = np.linalg.norm(r)
+        a[3:6] = r / n if n > 1 else r
+        a[6] = gripper
+        return a
+
+    def _reached(self, tcp: np.ndarray, target: np.ndarray, tol: float | None = None) -> bool:
+        pos = np.linalg.norm(target[:3, 3] - tcp[:3, 3]) < (tol or self.config.position_tolerance)
+        rot = np.linalg.norm(rotation_log(target[:3, :3] @ tcp[:3, :3].T)) < self.config.rotation_tolerance
+        return bool(pos and rot)
+
+    def _offset(self, pose: np.ndarray, along_approach: float) -> np.ndarray:
+        out = pose.copy()
+        out[:3, 3] += along_approach * pose[:3, 2]
+        return out
+
+    def _holding(self, obs: dict) -> bool:
+        contact = np.asarray(obs["finger_contact"]).reshape(-1)
+        width = float(np.asarray(obs["gripper_opening"]).reshape(-1)[0])
+        if self.mode != "grasp":
+            return bool(contact.any())
+        return bool(contact.any()) and width > self.config.empty_grip_width
+
+    # -------------------------------------------------------------------------------------- #
+    def act(self, obs: dict) -> np.ndarray:
+        """The next action, (7,) float32 in [-1, 1]."""
+        tcp = tcp_matrix(obs)
+        if self.stage == "pregrasp" and self.stage_steps == 0 and self.regrasps == 0:
+            self._pick_symmetric_grasp(tcp)
+        self.stage_steps += 1
+        closed = self.mode != "grasp"
+        open_gripper = -1.0 if closed else 1.0
+        cfg = self.config
+
+        if self.stage == "pregrasp":
+            target = self._offset(self.grasp, -cfg.pregrasp_distance)
+            if self._reached(tcp, target) or self.stage_steps > cfg.max_move_steps:
+                self._set_stage("approach")
+            return self._move_to(tcp, target, open_gripper)
+
+        if self.stage == "approach":
+            depth = cfg.approach_overshoot if self.mode == "grasp" else 0.0
+            target = self._offset(self.grasp, depth)
+            if self.mode == "press":
+                self._set_stage("open")
+                self._held_at = self.grasp[:3, 3].copy()
+                return self._move_to(tcp, target, -1.0)
+            if self._reached(tcp, target, tol=cfg.position_tolerance / 2) or self.stage_steps > cfg.max_move_steps // 2:
+                self._set_stage("close" if self.mode == "grasp" else "open")
+                if self.mode == "hook":
+                    self._held_at = tcp[:3, 3].copy()
+                    self._travel_at_grasp = self._travel
+            return self._move_to(tcp, target, open_gripper)
+
+        if self.stage == "close":
+            if self.stage_steps >= cfg.close_steps:
+                self._set_stage("open")
+                self._held_at = tcp[:3, 3].copy()
+                self._travel_at_grasp = self._travel
+                self._slip = 0
+            return self._move_to(tcp, self._offset(self.grasp, cfg.approach_overshoot), -1.0)
+
+        if self.stage == "open":
+            return self._act_open(obs, tcp)
+
+        # done: hold the pose and the grip
+        return self._move_to(tcp, tcp, -1.0)
+
+    def _act_open(self, obs: dict, tcp: np.ndarray) -> np.ndarray:
+        cfg, kin = self.config, self.kinematics
+        if self.mode == "press":
+            depth = cfg.press_depth_factor * kin.travel
+            target = self._offset(self.grasp, 0.0)
+            target[:3, 3] += depth * kin.force_direction(self.grasp[:3, 3])
+            self._travel = min(kin.travel, max(0.0, (tcp[:3, 3] - self.grasp[:3, 3]) @ kin.force_direction(self.grasp[:3, 3])))
+            if self._reached(tcp, target, tol=0.002) or self.stage_steps > cfg.max_move_steps:
+                self._set_stage("done")
+            return self._move_to(tcp, target, -1.0)
+
+        self._travel = self._travel_at_grasp + kin.travel_of(self._held_at, tcp[:3, 3])
+        if self._travel >= self._goal():
+            self._set_stage("done")
+            return self._move_to(tcp, tcp, -1.0)
+        if self._holding(obs):
+            self._slip = 0
+        else:
+            self._slip += 1
+            if self._slip >= cfg.slip_steps and self.regrasps < cfg.max_regrasps:
+                # Back off and grasp the part where it was last held.
+                self.regrasps += 1
+                self._travel = self._last_held_travel()
+                self.grasp = kin.carry(self._grasp0, self._travel)
+                self._set_stage("pregrasp")
+                return self._move_to(tcp, self._offset(tcp, -cfg.pregrasp_distance), 1.0 if self.mode == "grasp" else -1.0)
+        lead = cfg.step
+        if kin.joint_type == "revolute":
+            radius = np.linalg.norm(np.cross(kin.axis, tcp[:3, 3] - kin.pivot))
+            lead = cfg.step / max(radius, 0.05)
+        target = kin.carry(self._grasp0, self._travel + lead)
+        if self._holding(obs):
+            self._last_travel_held = self._travel
+        return self._move_to(tcp, target, -1.0)
+
+    def _last_held_travel(self) -> float:
+        return float(getattr(self, "_last_travel_held", self._travel_at_grasp))

@@ -1,0 +1,226 @@
+"""The env itself on the CPU simulator: gymnasium's checker, spaces, info, bad actions, success rules,
+determinism, reconfiguration and the goal clouds.
+
+Objects come from the procedural test set when its generator is available, else from the dev objects
+in ../shared/partnet_mobility_dev (skipped with a reason where neither exists).
+"""
+
+import os
+import warnings
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import aot_envs  # noqa: F401  (registers the ids)
+from aot_envs.camera import CameraSpec
+from aot_envs.env import part_front
+
+DEV = Path(os.environ.get("AOT_DEV_DATA", Path(__file__).resolve().parents[1].parent / "shared" / "partnet_mobility_dev"))
+ALLOWED_WARNINGS = ()  # every warning is an error; add (category, message regex) pairs here with a reason
+
+
+def _source() -> dict:
+    try:
+        from aot_envs.assets.sources import list_instances
+
+        if list_instances("procedural", "test", task="OpenCabinetDrawer"):
+            return dict(asset_source="procedural")
+    except Exception:
+        pass
+    if DEV.is_dir():
+        return dict(asset_source="partnet", dataset_dir=str(DEV))
+    pytest.skip(f"no objects: the procedural generator is unavailable and {DEV} is absent")
+
+
+@pytest.fixture(scope="module")
+def source():
+    return _source()
+
+
+@pytest.fixture(scope="module")
+def raw_env(source):
+    env = gym.make("AOT/OpenCabinetDrawer-v0", obs_mode="raw", **source)
+    yield env
+    env.close()
+
+
+@pytest.fixture(scope="module")
+def jp_env(source):
+    env = gym.make("AOT/OpenCabinetDrawer-v0", obs_mode="raw_jp", **source)
+    yield env
+    env.close()
+
+
+def _strict_check(env):
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        for category, message in ALLOWED_WARNINGS:
+            warnings.filterwarnings("ignore", message=message, category=category)
+        check_env(env.unwrapped, skip_render_check=True)
+
+
+def test_check_env_passes_with_warnings_as_errors_raw(raw_env):
+    _strict_check(raw_env)
+
+
+def test_check_env_passes_with_warnings_as_errors_raw_jp(jp_env):
+    _strict_check(jp_env)
+
+
+def test_check_env_passes_with_warnings_as_errors_aot_gt(source):
+    env = gym.make("AOT/OpenCabinetDrawer-v0", obs_mode="aot_gt", **source)
+    _strict_check(env)
+    obs, _ = env.reset(seed=0)
+    from aot_envs.observations import aot_vector_layout, decode_aot
+
+    layout = aot_vector_layout()
+    decoded = decode_aot(layout, obs["aot"])
+    fit = env.unwrapped.sim_env.aot_gt_fit
+    assert decoded["template"] == fit["template"] and decoded["joint_type"] == "prismatic"
+    assert fit["loss"] < 0.01  # the fitted template lies on the grasped region (mean |sdf| < 1 cm)
+    env.close()
+
+
+def test_one_time_limit_and_the_documented_wrappers(raw_env):
+    names, env = [], raw_env
+    while isinstance(env, gym.Wrapper):
+        names.append(type(env).__name__)
+        env = env.env
+    assert names.count("TimeLimit") == 1
+    assert type(env).__name__ == "AOTGymEnv"
+
+
+def test_observations_are_in_space_and_info_has_the_required_keys(jp_env):
+    obs, info = jp_env.reset(seed=5)
+    assert jp_env.observation_space.contains(obs)
+    for key in ("success", "open_fraction", "object_id", "joint", "category"):
+        assert key in info
+    assert info["open_fraction"] == pytest.approx(0.0, abs=1e-3)
+    assert isinstance(info["success"], bool) and isinstance(info["object_id"], str)
+    base = jp_env.unwrapped.sim_env
+    spec = base.joint_spec_world()
+    np.testing.assert_allclose(obs["joint_axis"], spec["joint_axis"], atol=1e-6)
+    assert obs["joint_type"].tolist() == [0.0, 1.0]  # a drawer is prismatic
+    assert np.linalg.norm(obs["joint_axis"]) == pytest.approx(1.0, abs=1e-5)
+    obs2, reward, terminated, truncated, info2 = jp_env.step(np.zeros(7, np.float32))
+    assert jp_env.observation_space.contains(obs2) and 0.0 <= reward <= 1.0
+
+
+def test_bad_actions_raise_and_out_of_range_actions_are_clipped(raw_env):
+    raw_env.reset(seed=0)
+    with pytest.raises(ValueError, match="NaN"):
+        raw_env.step(np.array([0, 0, np.nan, 0, 0, 0, 0], np.float32))
+    with pytest.raises(ValueError, match="shape"):
+        raw_env.step(np.zeros(6, np.float32))
+    clipped = raw_env.unwrapped.validate_action(np.array([5, -5, 0.5, 0, 0, 0, 2], np.float32))
+    assert clipped.tolist() == [1, -1, 0.5, 0, 0, 0, 1]
+
+
+def test_goal_clouds_cover_the_target_part(raw_env):
+    obs, _ = raw_env.reset(seed=1)
+    base = raw_env.unwrapped.sim_env
+    assert obs["cloud_valid"].tolist() == [1.0, 1.0]
+    for n in base.raw_part_points:
+        assert n >= 200, f"the target part covers only {n} pixels of a goal render"
+    for mask in base.cloud_part_mask:
+        assert mask.sum() > 0, "the resampled cloud lost the target part"
+    # The final cloud shows the part moved: the clouds differ where the part is.
+    assert np.abs(obs["cloud_final"].mean(0) - obs["cloud_initial"].mean(0)).max() > 0.01
+    # Cropped to the object: nothing below the floor (ground removed) beyond the depth noise.
+    assert obs["cloud_initial"][:, 2].min() > -0.02
+
+
+def test_hidden_part_gives_a_flagged_zero_cloud(source):
+    env = gym.make("AOT/OpenCabinetDrawer-v0", obs_mode="raw", camera=CameraSpec(far=0.05), **source)
+    obs, info = env.reset(seed=0)
+    assert obs["cloud_valid"].tolist() == [0.0, 0.0] and not info["cloud_valid"]
+    assert np.isfinite(obs["cloud_initial"]).all() and (obs["cloud_initial"] == 0).all()
+    env.close()
+
+
+def test_flung_open_part_is_not_a_success(raw_env):
+    raw_env.reset(seed=0)
+    base = raw_env.unwrapped.sim_env
+    base.set_open_fraction(0.95)
+    info = base.evaluate()
+    assert bool(info["opened"][0]) and not bool(info["controlled"][0]) and not bool(info["success"][0])
+
+
+def test_reconfigures_only_when_the_instance_changes(raw_env):
+    base = raw_env.unwrapped.sim_env
+    keys = sorted({i.key for i in base.instances})
+    first = keys[0].split(":")
+    raw_env.reset(seed=0, options={"object_id": first[0], "joint": first[1]})
+    art = base.object
+    raw_env.reset(seed=1, options={"object_id": first[0], "joint": first[1]})
+    assert base.object is art
+    if len(keys) > 1:
+        other = keys[1].split(":")
+        _, info = raw_env.reset(seed=0, options={"object_id": other[0], "joint": other[1]})
+        assert base.object is not art and f"{info['object_id']}:{info['joint']}" == keys[1]
+    with pytest.raises(ValueError, match="valid"):
+        raw_env.reset(options={"object_id": "no-such-object"})
+
+
+def test_same_seed_same_rollout(raw_env, source):
+    other = gym.make("AOT/OpenCabinetDrawer-v0", obs_mode="raw", **source)
+    rng = np.random.RandomState(0)
+    actions = rng.uniform(-1, 1, (15, 7)).astype(np.float32)
+    for env in (raw_env, other):
+        env.reset(seed=11)
+    trajectories = []
+    for env in (raw_env, other):
+        obs, info = env.reset(seed=11)
+        traj = [obs]
+        for a in actions:
+            traj.append(env.step(a)[0])
+        trajectories.append(traj)
+    for o1, o2 in zip(*trajectories):
+        for key in o1:
+            np.testing.assert_array_equal(o1[key], o2[key], err_msg=key)
+    other.close()
+
+
+def test_aot_mode_without_an_aotnet_provider_says_so(source, monkeypatch):
+    from aot_envs import env as env_module
+
+    monkeypatch.setitem(env_module.AOT_PROVIDERS, "aot", "agents.aotnet.no_such_module:perceive")
+    with pytest.raises(NotImplementedError, match="issue 5"):
+        gym.make("AOT/OpenDoor-v0", obs_mode="aot", **source)
+
+
+def test_aot_mode_returns_the_providers_vector(source):
+    from aot_envs.observations import aot_vector_layout
+
+    vec = np.linspace(-1, 1, aot_vector_layout().dim).astype(np.float32)
+    env = gym.make("AOT/OpenCabinetDrawer-v0", obs_mode="aot", aot_provider=lambda e: vec, **source)
+    obs, _ = env.reset(seed=0)
+    np.testing.assert_allclose(obs["aot"], vec)
+    assert env.observation_space.contains(obs)
+    env.close()
+
+
+def test_part_front_picks_the_side_the_part_sits_on():
+    lo, hi = np.array([-0.3, -0.5, 0.0]), np.array([0.3, 0.5, 1.0])
+    np.testing.assert_allclose(part_front(np.array([-0.29, 0.1, 0.5]), lo, hi), [-1, 0, 0])
+    np.testing.assert_allclose(part_front(np.array([0.0, 0.48, 0.5]), lo, hi), [0, 1, 0])
+    # A part in the middle of the top (a lid) faces the canonical front.
+    np.testing.assert_allclose(part_front(np.array([0.0, 0.0, 1.0]), lo, hi), [-1, 0, 0])
+
+
+@pytest.mark.gpu
+def test_builds_with_several_envs_on_the_gpu(source):
+    torch = pytest.importorskip("torch")
+    if not torch.cuda.is_available():
+        pytest.skip("needs a CUDA GPU")
+    from aot_envs.env import AOTEnv
+
+    env = AOTEnv(task="OpenCabinetDrawer", obs_mode="raw", num_envs=2, sim_backend="physx_cuda", **source)
+    obs, _ = env.reset(seed=0)
+    assert obs["tcp_pose"].shape == (2, 7)
+    obs, reward, *_ = env.step(torch.zeros(2, 7))
+    assert reward.shape == (2,)
+    env.close()

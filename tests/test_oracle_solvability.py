@@ -1,0 +1,63 @@
+"""Meta-World-style solvability: the ground-truth oracle opens the tasks' instances.
+
+The default suite runs a fast subset (one procedural instance per task, three dev objects); the full
+measurement over every instance is `python bench/oracle_solvability.py` (results/oracle_solvability.json).
+"""
+
+import os
+from pathlib import Path
+
+import gymnasium as gym
+import pytest
+
+import aot_envs  # noqa: F401
+from agents.oracle import run_episode
+from aot_envs.tasks import TASKS
+
+DEV = Path(os.environ.get("AOT_DEV_DATA", Path(__file__).resolve().parents[1].parent / "shared" / "partnet_mobility_dev"))
+DEV_SUBSET = ("40147:joint_1", "9128:joint_1", "102872:joint_0")  # a drawer, a door, a toggle switch
+
+
+def _procedural_instances():
+    try:
+        from aot_envs.assets.sources import list_instances
+
+        return list_instances("procedural", "test")
+    except Exception as e:  # the generator is another issue's; say why we skip
+        pytest.skip(f"procedural test set unavailable: {type(e).__name__}: {e}")
+
+
+@pytest.fixture(scope="module")
+def procedural_env():
+    _procedural_instances()
+    env = gym.make("AOT/OpenAnyPart-v0", obs_mode="raw", asset_source="procedural")
+    yield env
+    env.close()
+
+
+@pytest.fixture(scope="module")
+def dev_env():
+    if not DEV.is_dir():
+        pytest.skip(f"dev objects absent: {DEV}")
+    env = gym.make("AOT/OpenAnyPart-v0", obs_mode="raw", asset_source="partnet", dataset_dir=str(DEV))
+    yield env
+    env.close()
+
+
+@pytest.mark.parametrize("task", [t.name for t in TASKS])
+def test_oracle_opens_a_procedural_instance_of_every_task(procedural_env, task):
+    instances = [i for i in procedural_env.unwrapped.sim_env.instances if i.task == task]
+    if not instances:
+        pytest.fail(f"the procedural test set has no instance of {task}")
+    inst = instances[0]
+    result = run_episode(procedural_env, seed=0, options={"object_id": inst.object_id, "joint": inst.joint})
+    assert result["success"], f"{inst.key}: open fraction {result['open_fraction']:.2f} ({result['grasp_kind']})"
+
+
+@pytest.mark.dev_data
+@pytest.mark.parametrize("key", DEV_SUBSET)
+def test_oracle_opens_dev_objects(dev_env, key):
+    object_id, joint = key.split(":")
+    result = run_episode(dev_env, seed=0, options={"object_id": object_id, "joint": joint})
+    assert result["success"], f"{key}: open fraction {result['open_fraction']:.2f} ({result['grasp_kind']})"
+    assert result["controlled"]

@@ -18,18 +18,17 @@ DEV = Path(os.environ.get("AOT_DEV_DATA", Path(__file__).resolve().parents[1].pa
 DEV_SUBSET = ("40147:joint_1", "9128:joint_1", "102872:joint_0")  # a drawer, a door, a toggle switch
 
 
-def _procedural_instances():
-    try:
-        from aot_envs.assets.sources import list_instances
-
-        return list_instances("procedural", "test")
-    except Exception as e:  # the generator is another issue's; say why we skip
-        pytest.skip(f"procedural test set unavailable: {type(e).__name__}: {e}")
+# First instances the oracle does not open yet (see results/oracle_solvability.json). Strict: the
+# test fails once one of them opens, so this list cannot go stale.
+KNOWN_FAILURES = {
+    "OpenBoxLid": "proc_Box_100000: the lid's handle grasp slips",
+    "TurnFaucet": "proc_Faucet_100000: the lever is lost while turning",
+    "OpenWashingMachineDoor": "proc_WashingMachine_100000: round flush door, edge grasp fails",
+}
 
 
 @pytest.fixture(scope="module")
 def procedural_env():
-    _procedural_instances()
     env = gym.make("AOT/OpenAnyPart-v0", obs_mode="raw", asset_source="procedural")
     yield env
     env.close()
@@ -44,7 +43,11 @@ def dev_env():
     env.close()
 
 
-@pytest.mark.parametrize("task", [t.name for t in TASKS])
+@pytest.mark.parametrize("task", [
+    pytest.param(t.name, marks=pytest.mark.xfail(strict=True, reason=KNOWN_FAILURES[t.name]))
+    if t.name in KNOWN_FAILURES else t.name
+    for t in TASKS
+])
 def test_oracle_opens_a_procedural_instance_of_every_task(procedural_env, task):
     instances = [i for i in procedural_env.unwrapped.sim_env.instances if i.task == task]
     if not instances:

@@ -1,0 +1,370 @@
+"""The one evaluation loop: every policy, the same instances, the same seeds.
+
+A policy is anything that satisfies the `Agent` protocol. The evaluator knows policies only by
+name through `POLICIES`, which maps a name to the observation mode it needs and a factory given as a
+string (`"module:callable"`), so that importing this module imports no policy code.
+
+Flow: `plan_jobs` lists (policy, instance, seed) jobs -> `run_jobs` runs them in worker processes
+-> `summarize` turns the per-episode rows into per-policy success rates with 95% intervals.
+"""
+
+from __future__ import annotations
+
+import importlib
+import math
+import multiprocessing as mp
+import time
+from collections import defaultdict
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any, Callable, Protocol
+
+import numpy as np
+
+from aot_envs.tasks import OPEN_ANY_PART, TASKS, get_task
+
+RL_ALGOS = ("sac", "tqc")
+RL_OBS = ("raw", "raw_jp", "aot")
+GRASP_ON_PART_M = 0.02
+"""A grasp lies on the true moving part when its point is within this of the part's surface."""
+CHECKPOINT_DIR = Path(__file__).resolve().parents[1] / "results" / "checkpoints"
+
+
+class Agent(Protocol):
+    """What the evaluator needs of a policy.
+
+    A policy with `privileged = True` (the oracle, the paper's Human row) is also handed the env
+    at reset, to read ground truth; every other policy sees only observations and info.
+    An optional `episode_metrics() -> dict` is merged into the episode's row.
+    """
+
+    def reset(self, obs: dict, info: dict) -> None:
+        """Start an episode from the env's first observation and info."""
+
+    def act(self, obs: dict, info: dict) -> np.ndarray:
+        """The action for the current observation (the env's action space)."""
+
+
+@dataclass(frozen=True)
+class PolicySpec:
+    name: str
+    obs_mode: str
+    """The env observation mode the policy consumes."""
+    factory: str
+    """`module:callable`; called as `callable(**kwargs)` and returns an Agent."""
+    kwargs: tuple[tuple[str, Any], ...] = ()
+    checkpoint: Path | None = None
+    """File the policy loads; missing -> the policy is 'not trained'."""
+    train_command: str | None = None
+    """The command that produces `checkpoint`."""
+
+    def available(self) -> bool:
+        return self.checkpoint is None or self.checkpoint.exists()
+
+    def make(self) -> Agent:
+        module, attr = self.factory.split(":")
+        return getattr(importlib.import_module(module), attr)(**dict(self.kwargs))
+
+
+def _rl_spec(algo: str, obs: str) -> PolicySpec:
+    ckpt = CHECKPOINT_DIR / "rl" / f"{algo}__{obs}.pt"
+    return PolicySpec(
+        name=f"{algo}/{obs}",
+        obs_mode=obs,
+        factory="agents.rl.policy:load_policy",
+        kwargs=(("checkpoint", ckpt),),
+        checkpoint=ckpt,
+        train_command=f"python train_rl.py --algo {algo} --obs {obs}",
+    )
+
+
+POLICIES: dict[str, PolicySpec] = {
+    "oracle": PolicySpec("oracle", "aot_gt", "agents.oracle:OracleAgent"),
+    # AOTNet runs its perception on the goal clouds itself (it needs the segmentation as well as the
+    # AOT vector), so it reads the raw mode rather than having the env compute the vector too.
+    "aotnet": PolicySpec("aotnet", "raw", "agents.aotnet.policy:AOTNetAgent"),
+    **{f"{a}/{o}": _rl_spec(a, o) for a in RL_ALGOS for o in RL_OBS},
+}
+TABLE_POLICIES = tuple(POLICIES)
+
+# The paper's average success over 17 tasks (653 PartNet-Mobility objects), in percent.
+PAPER_AVG = {
+    "oracle": 97.5, "aotnet": 63.7,
+    "sac/raw": 19.6, "sac/raw_jp": 41.5, "sac/aot": 34.3,
+    "tqc/raw": 22.6, "tqc/raw_jp": 46.4, "tqc/aot": 39.0,
+}
+
+
+def resolve_policies(names: list[str] | str) -> list[PolicySpec]:
+    """Policy specs by name (`all` = every policy); unknown names raise ValueError."""
+    if isinstance(names, str):
+        names = [n.strip() for n in names.split(",") if n.strip()]
+    if names == ["all"]:
+        return list(POLICIES.values())
+    unknown = [n for n in names if n not in POLICIES]
+    if unknown:
+        raise ValueError(f"unknown policy {unknown}; valid policies: {', '.join(POLICIES)} (or 'all')")
+    return [POLICIES[n] for n in names]
+
+
+def resolve_tasks(names: list[str] | str) -> list[str]:
+    """Task names (`all` = the 17 tasks); accepts `OpenDoor`, `OpenDoor-v0` or `AOT/OpenDoor-v0`."""
+    if isinstance(names, str):
+        names = [n.strip() for n in names.split(",") if n.strip()]
+    if names == ["all"]:
+        return [t.name for t in TASKS]
+    out = []
+    for n in names:
+        try:
+            out.append(get_task(n).name)
+        except KeyError as e:
+            raise ValueError(e.args[0]) from None
+    return out
+
+
+@dataclass(frozen=True)
+class Job:
+    """One episode to run."""
+
+    policy: str
+    task: str
+    """Task the episode runs under (`OpenAnyPart` for novel categories)."""
+    category: str
+    object_id: str
+    joint: str
+    seed: int
+
+
+def plan_jobs(
+    policies: list[PolicySpec],
+    tasks: list[str],
+    instances_by_task: dict[str, list],
+    episodes: int,
+    seed: int,
+) -> list[Job]:
+    """The same instances and seeds for every policy.
+
+    Per task, the first `episodes` instances in key order (cycling if there are fewer) get seeds
+    `seed, seed + 1, ...`; every policy runs exactly these (instance, seed) pairs.
+    """
+    jobs = []
+    for task in tasks:
+        insts = sorted(instances_by_task.get(task, []), key=lambda i: i.key)
+        if not insts:
+            continue
+        n = episodes if episodes > 0 else len(insts)
+        for k in range(n):
+            inst = insts[k % len(insts)]
+            for p in policies:
+                jobs.append(Job(p.name, task, inst.category, inst.object_id, inst.joint, seed + k))
+    return jobs
+
+
+# ----------------------------------------------------------------------------- episode runner
+
+
+@dataclass(frozen=True)
+class EnvSettings:
+    asset_source: str = "procedural"
+    dataset_dir: str | None = None
+    split: str = "test"
+    record_dir: str | None = None
+
+
+def make_suite_env(task: str, obs_mode: str, settings: EnvSettings):
+    import gymnasium as gym
+
+    import aot_envs  # noqa: F401  (registers the AOT/ ids)
+
+    kwargs = dict(obs_mode=obs_mode, asset_source=settings.asset_source, split=settings.split)
+    if settings.dataset_dir:
+        kwargs["dataset_dir"] = settings.dataset_dir
+    if settings.record_dir:
+        kwargs["render_mode"] = "rgb_array"
+    env = gym.make(get_task(task).env_id, **kwargs)
+    if settings.record_dir:
+        env = gym.wrappers.RecordVideo(
+            env, settings.record_dir, episode_trigger=lambda _: True, disable_logger=True,
+            name_prefix=f"{task}__{obs_mode}",
+        )
+    return env
+
+
+def run_episode(env, agent: Agent, job: Job) -> dict:
+    """Run one episode; returns its row for the results JSON."""
+    t0 = time.perf_counter()
+    obs, info = env.reset(seed=job.seed, options={"object_id": job.object_id, "joint": job.joint})
+    if getattr(agent, "privileged", False):
+        agent.reset(obs, info, env=env)
+    else:
+        agent.reset(obs, info)
+    success, best_open, steps = bool(info.get("success", False)), float(info["open_fraction"]), 0
+    done = False
+    while not done:
+        obs, _, terminated, truncated, info = env.step(agent.act(obs, info))
+        steps += 1
+        success = success or bool(info["success"])
+        best_open = max(best_open, float(info["open_fraction"]))
+        done = terminated or truncated
+    row = asdict(job) | {
+        "success": success,
+        "open_fraction": float(info["open_fraction"]),
+        "max_open_fraction": best_open,
+        "steps": steps,
+        "wall_s": round(time.perf_counter() - t0, 3),
+    }
+    metrics = getattr(agent, "episode_metrics", None)
+    if callable(metrics):
+        row |= metrics()
+        if "estimated_axis" in row:
+            row |= perception_errors(env, row)
+    return row
+
+
+def perception_errors(env, estimate: dict) -> dict:
+    """Errors of an agent's joint estimate against the simulator's ground truth.
+
+    `estimate` has `estimated_joint_type`, `estimated_axis` (3,), `estimated_pivot` (3,). Axis errors
+    are angles between lines (degrees, sign ignored); the pivot error is the distance of the
+    estimated pivot from the true axis line (revolute only).
+    """
+    sim = getattr(getattr(env, "unwrapped", env), "sim_env", None)
+    if sim is None or not hasattr(sim, "joint_spec_world"):
+        return {}
+    gt = sim.joint_spec_world()
+    true_type = "revolute" if gt["joint_type"][0] > 0.5 else "prismatic"
+    axis = np.asarray(estimate["estimated_axis"], np.float64)
+    true_axis = np.asarray(gt["joint_axis"], np.float64)
+    true_axis /= np.linalg.norm(true_axis)
+    cos = abs(float(axis @ true_axis) / max(np.linalg.norm(axis), 1e-12))
+    out = {"true_joint_type": true_type, "joint_type_correct": estimate["estimated_joint_type"] == true_type,
+           "axis_error_deg": round(math.degrees(math.acos(min(1.0, cos))), 2)}
+    if true_type == "revolute":
+        d = np.asarray(estimate["estimated_pivot"], np.float64) - np.asarray(gt["joint_pivot"], np.float64)
+        out["pivot_error_m"] = round(float(np.linalg.norm(d - (d @ true_axis) * true_axis)), 4)
+    if "grasp_position" in estimate:
+        from agents.oracle import part_points_world
+
+        gap = np.linalg.norm(part_points_world(sim) - np.asarray(estimate["grasp_position"]), axis=1).min()
+        out["grasp_on_part"] = bool(gap <= GRASP_ON_PART_M)
+    return out
+
+
+class _Worker:
+    """Per-process cache of envs and agents, so a worker builds each once."""
+
+    def __init__(self, settings: EnvSettings, make_env: Callable, make_agent: Callable):
+        self.settings, self.make_env, self.make_agent = settings, make_env, make_agent
+        self.envs: dict[tuple[str, str], Any] = {}
+        self.agents: dict[str, Agent] = {}
+
+    def __call__(self, job: Job) -> dict:
+        spec = POLICIES.get(job.policy)
+        obs_mode = spec.obs_mode if spec else "raw"
+        key = (job.task, obs_mode)
+        if key not in self.envs:
+            self.envs[key] = self.make_env(job.task, obs_mode, self.settings)
+        if job.policy not in self.agents:
+            self.agents[job.policy] = self.make_agent(job.policy)
+        return run_episode(self.envs[key], self.agents[job.policy], job)
+
+
+def _make_agent(name: str) -> Agent:
+    return POLICIES[name].make()
+
+
+_WORKER: _Worker | None = None
+
+
+def _init_worker(settings, make_env, make_agent):
+    global _WORKER
+    import torch
+
+    torch.set_num_threads(1)  # one core per worker process
+    _WORKER = _Worker(settings, make_env, make_agent)
+
+
+def _run_in_worker(job: Job) -> dict:
+    assert _WORKER is not None
+    return _WORKER(job)
+
+
+def run_jobs(
+    jobs: list[Job],
+    settings: EnvSettings,
+    workers: int = 1,
+    make_env: Callable = make_suite_env,
+    make_agent: Callable = _make_agent,
+    progress: bool = True,
+) -> list[dict]:
+    """Run every job; rows come back in job order. `workers > 1` uses spawned processes."""
+    from tqdm.auto import tqdm
+
+    per_policy = defaultdict(int)
+    for j in jobs:
+        per_policy[j.policy] += 1
+    bars = {
+        p: tqdm(total=n, desc=f"{p:<11}", unit="ep", position=i, disable=not progress, leave=True)
+        for i, (p, n) in enumerate(per_policy.items())
+    }
+    # Jobs are grouped by (task, policy) so a worker reuses its env and agent.
+    order = sorted(range(len(jobs)), key=lambda i: (jobs[i].task, jobs[i].policy, jobs[i].seed))
+    rows: list[dict | None] = [None] * len(jobs)
+    try:
+        if workers <= 1:
+            worker = _Worker(settings, make_env, make_agent)
+            results = ((i, worker(jobs[i])) for i in order)
+            for i, row in results:
+                rows[i] = row
+                bars[jobs[i].policy].update()
+        else:
+            ctx = mp.get_context("spawn")  # SAPIEN and torch do not survive fork safely
+            with ctx.Pool(workers, _init_worker, (settings, make_env, make_agent)) as pool:
+                ordered = [jobs[i] for i in order]
+                for i, row in zip(order, pool.imap(_run_in_worker, ordered, chunksize=1)):
+                    rows[i] = row
+                    bars[jobs[i].policy].update()
+    finally:
+        for b in bars.values():
+            b.close()
+    return [r for r in rows if r is not None]
+
+
+# ----------------------------------------------------------------------------- statistics
+
+
+def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    """95% Wilson score interval of a success rate, as fractions."""
+    if n == 0:
+        return (0.0, 1.0)
+    p = successes / n
+    den = 1 + z * z / n
+    centre = (p + z * z / (2 * n)) / den
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
+    return (max(0.0, centre - half), min(1.0, centre + half))
+
+
+def summarize(rows: list[dict]) -> dict:
+    """`summary[policy] = {avg, ci95, per_task, per_task_ci95, n}`, percentages.
+
+    `avg` is the mean over tasks of the per-task success rate (the paper's average over tasks);
+    its interval is a normal approximation from the per-task binomial variances.
+    """
+    by_policy: dict[str, dict[str, list[bool]]] = defaultdict(lambda: defaultdict(list))
+    for r in rows:
+        by_policy[r["policy"]][r["task"]].append(bool(r["success"]))
+    summary = {}
+    for policy, per_task in by_policy.items():
+        rates = {t: float(np.mean(v)) for t, v in per_task.items()}
+        cis = {t: wilson_interval(sum(v), len(v)) for t, v in per_task.items()}
+        avg = float(np.mean(list(rates.values())))
+        var = sum(p * (1 - p) / len(per_task[t]) for t, p in rates.items()) / len(rates) ** 2
+        half = 1.96 * math.sqrt(var)
+        summary[policy] = {
+            "avg": round(100 * avg, 2),
+            "ci95": [round(100 * max(0.0, avg - half), 2), round(100 * min(1.0, avg + half), 2)],
+            "per_task": {t: round(100 * p, 2) for t, p in rates.items()},
+            "per_task_ci95": {t: [round(100 * lo, 2), round(100 * hi, 2)] for t, (lo, hi) in cis.items()},
+            "n": sum(len(v) for v in per_task.values()),
+        }
+    return summary

@@ -1,0 +1,135 @@
+"""The one evaluation loop: success rates of every policy on the same instances and seeds.
+
+    python evaluate.py --table                                   # the default table (make table)
+    python evaluate.py --policies oracle,aotnet --tasks OpenDoor,OpenCabinetDrawer --episodes 2
+    python evaluate.py --table --asset-source partnet --dataset-dir DIR
+
+Writes the JSON first (`--out`), then renders `table.md` and `success_by_task.png` beside it
+(and, with `--table`, the README's table) from that JSON.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shlex
+import subprocess
+import sys
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Literal
+
+import tyro
+
+from agents import evaluation as ev
+from agents import report
+
+ROOT = Path(__file__).resolve().parent
+
+
+@dataclass
+class EvalConfig:
+    table: bool = False
+    """Build the full default table: every policy (untrained RL rows are marked, not run), every
+    task, written to results/eval.json, results/table.md, results/success_by_task.png and the README."""
+    policies: str = "oracle,aotnet"
+    """Comma-separated policies, or `all`: oracle, aotnet, sac/raw, sac/raw_jp, sac/aot, tqc/raw, tqc/raw_jp, tqc/aot."""
+    tasks: str = "all"
+    """Comma-separated task names (e.g. OpenDoor,OpenCabinetDrawer), or `all` for the 17 tasks."""
+    episodes: int = 3
+    """Episodes per task (distinct instances in key order, cycling if a task has fewer)."""
+    split: str = "test"
+    """Asset split to evaluate on."""
+    asset_source: Literal["procedural", "partnet"] = "procedural"
+    """Procedural objects (default, no download) or the real PartNet-Mobility dataset."""
+    dataset_dir: Path | None = None
+    """PartNet-Mobility folder (else $PARTNET_MOBILITY_DIR or ManiSkill's asset folder)."""
+    out: Path | None = None
+    """Results JSON; default results/eval.json with --table, else runs/eval/<time>.json."""
+    workers: int = 2
+    """Worker processes running episodes in parallel."""
+    record: Path | None = None
+    """Folder for one mp4 per episode from a ManiSkill render camera."""
+    seed: int = 0
+    """Base seed: task episode k uses seed + k, for every policy alike."""
+
+
+def _git_commit() -> str:
+    try:
+        return subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True, text=True,
+                              check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
+def main(cfg: EvalConfig) -> dict:
+    from aot_envs.assets import list_instances
+
+    if cfg.episodes < 1:
+        raise SystemExit(f"--episodes must be >= 1, got {cfg.episodes}")
+    if cfg.workers < 1:
+        raise SystemExit(f"--workers must be >= 1, got {cfg.workers}")
+    try:
+        policies = ev.resolve_policies("all" if cfg.table else cfg.policies)
+        tasks = ev.resolve_tasks(cfg.tasks)
+    except ValueError as e:
+        raise SystemExit(str(e)) from None
+
+    not_available = {p.name: f"not trained (`{p.train_command}`)" for p in policies if not p.available()}
+    if not cfg.table and not_available:
+        missing = [p for p in policies if not p.available()]
+        raise SystemExit("\n".join(
+            f"policy {p.name}: checkpoint {p.checkpoint} is missing; train it with `{p.train_command}`"
+            for p in missing))
+    runnable = [p for p in policies if p.available()]
+
+    dataset_dir = str(cfg.dataset_dir) if cfg.dataset_dir else None
+    try:
+        instances = list_instances(cfg.asset_source, split=cfg.split, dataset_dir=dataset_dir)
+    except (FileNotFoundError, ValueError) as e:
+        raise SystemExit(str(e)) from None
+    by_task: dict[str, list] = {}
+    for inst in instances:
+        by_task.setdefault(inst.task, []).append(inst)
+    if cfg.asset_source == "partnet" and cfg.tasks == "all" and by_task.get(ev.OPEN_ANY_PART.name):
+        tasks = tasks + [ev.OPEN_ANY_PART.name]  # novel categories
+    missing_tasks = [t for t in tasks if not by_task.get(t)]
+    if missing_tasks:
+        print(f"note: no instances in split {cfg.split!r} for {', '.join(missing_tasks)}", file=sys.stderr)
+
+    jobs = ev.plan_jobs(runnable, tasks, by_task, cfg.episodes, cfg.seed)
+    if not jobs:
+        raise SystemExit("nothing to evaluate: no instances for the chosen tasks and split")
+    settings = ev.EnvSettings(cfg.asset_source, dataset_dir, cfg.split, str(cfg.record) if cfg.record else None)
+
+    t0 = time.perf_counter()
+    rows = ev.run_jobs(jobs, settings, workers=cfg.workers)
+    wall = time.perf_counter() - t0
+
+    config = {k: (str(v) if isinstance(v, Path) else v) for k, v in asdict(cfg).items()}
+    result = {
+        "config": config,
+        "meta": {
+            "command": "python " + " ".join(shlex.quote(a) for a in sys.argv),
+            "wall_s": round(wall, 1),
+            "cpu_count": os.cpu_count(),
+            "git_commit": _git_commit(),
+            "date": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+        },
+        "not_available": not_available,
+        "episodes": rows,
+        "summary": ev.summarize(rows),
+    }
+    out = cfg.out or (ROOT / "results" / "eval.json" if cfg.table
+                      else ROOT / "runs" / "eval" / time.strftime("%Y%m%d-%H%M%S.json"))
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(result, indent=1))
+    report.render_all(out, readme=ROOT / "README.md" if cfg.table else None)
+    print(report.summary_table(result))
+    print(f"\nwrote {out} and {out.parent / 'table.md'} in {wall:.0f} s")
+    return result
+
+
+if __name__ == "__main__":
+    main(tyro.cli(EvalConfig))

@@ -1,0 +1,98 @@
+"""The evaluator gives exact numbers with scripted fake agents on two tasks.
+
+A fake env succeeds when the agent pushes +1 for three steps; `always` does, `never` does not.
+No simulator is involved, so this checks the loop, the job plan and the statistics alone.
+"""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+from agents import evaluation as ev
+from aot_envs.assets.instance import Instance
+
+
+class FakeEnv(gym.Env):
+    observation_space = gym.spaces.Box(-1, 1, (1,), np.float32)
+    action_space = gym.spaces.Box(-1, 1, (1,), np.float32)
+
+    def __init__(self, task):
+        self.task, self.pushes, self.t = task, 0, 0
+
+    def _info(self):
+        frac = min(1.0, self.pushes / 3)
+        return {"success": frac >= 0.8, "open_fraction": frac, "object_id": "x", "joint": "j",
+                "category": "c"}
+
+    def reset(self, seed=None, options=None):
+        super().reset(seed=seed)
+        self.pushes, self.t = 0, 0
+        return np.zeros(1, np.float32), self._info()
+
+    def step(self, action):
+        self.t += 1
+        self.pushes += int(action[0] > 0)
+        info = self._info()
+        return np.zeros(1, np.float32), 0.0, info["success"], self.t >= 10, info
+
+
+class Scripted:
+    def __init__(self, sign):
+        self.sign = sign
+
+    def reset(self, obs, info):
+        pass
+
+    def act(self, obs, info):
+        return np.array([self.sign], np.float32)
+
+
+def fake_env(task, obs_mode, settings):
+    return FakeEnv(task)
+
+
+def fake_agent(name):
+    return Scripted(+1.0 if name == "always" else -1.0)
+
+
+def _inst(task, k):
+    return Instance(f"obj{k}", None, "c", task, "j", "l", "revolute", None, 0.0, 1.0, 1.0)
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_exact_numbers_with_fake_agents(workers):
+    policies = [ev.PolicySpec("always", "raw", "x:y"), ev.PolicySpec("never", "raw", "x:y")]
+    by_task = {t: [_inst(t, k) for k in range(3)] for t in ("OpenDoor", "OpenCabinetDrawer")}
+    jobs = ev.plan_jobs(policies, ["OpenDoor", "OpenCabinetDrawer"], by_task, episodes=4, seed=7)
+    assert len(jobs) == 2 * 2 * 4
+    # Every policy gets exactly the same (instance, seed) pairs.
+    pairs = {p.name: sorted((j.task, j.object_id, j.seed) for j in jobs if j.policy == p.name) for p in policies}
+    assert pairs["always"] == pairs["never"]
+    assert {j.seed for j in jobs} == {7, 8, 9, 10}
+
+    rows = ev.run_jobs(jobs, ev.EnvSettings(), workers=workers, make_env=fake_env, make_agent=fake_agent,
+                       progress=False)
+    assert [r["policy"] for r in rows] == [j.policy for j in jobs]
+    s = ev.summarize(rows)
+    assert s["always"]["avg"] == 100.0 and s["never"]["avg"] == 0.0
+    assert s["always"]["per_task"] == {"OpenDoor": 100.0, "OpenCabinetDrawer": 100.0}
+    assert s["always"]["n"] == s["never"]["n"] == 8
+    assert all(r["steps"] == 3 for r in rows if r["policy"] == "always")
+    assert all(r["steps"] == 10 and r["open_fraction"] == 0.0 for r in rows if r["policy"] == "never")
+    lo, hi = s["always"]["per_task_ci95"]["OpenDoor"]
+    assert 0 < lo < 100 and hi == 100.0
+
+
+def test_wilson_interval_by_hand():
+    # 5 of 10 at z=1.96: centre 0.5, half-width 1.96*sqrt(0.025+0.0096)/1.384 = 0.2634.
+    lo, hi = ev.wilson_interval(5, 10)
+    assert lo == pytest.approx(0.2366, abs=1e-3) and hi == pytest.approx(0.7634, abs=1e-3)
+
+
+def test_bad_names_are_refused():
+    with pytest.raises(ValueError, match="valid policies"):
+        ev.resolve_policies("oracle,alphago")
+    with pytest.raises(ValueError, match="valid tasks"):
+        ev.resolve_tasks("OpenDoor,OpenTheFridge")
+    assert ev.resolve_tasks("AOT/OpenDoor-v0,OpenCabinetDrawer") == ["OpenDoor", "OpenCabinetDrawer"]
+    assert len(ev.resolve_tasks("all")) == 17

@@ -1,6 +1,6 @@
 """How long generating the default procedural test split takes (CI does it on a fresh machine).
 
-    python bench/bench_procedural_generation.py
+    python bench/procedural_generation.py
 
 Prints wall and CPU seconds, the object count and the size on disk, as one JSON line.
 """

@@ -3,7 +3,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: setup system python test table bench clean
+.PHONY: setup system python test table bench train-rl clean
 
 setup: system python
 
@@ -24,8 +24,11 @@ test: setup
 	$(PY) -m pytest -q
 
 table: setup
-	@if [ -f evaluate.py ]; then $(PY) evaluate.py --table; \
-	else echo "The success-rate table is not built yet: evaluate.py does not exist (see the evaluation issue)."; fi
+	$(PY) evaluate.py --table
+
+# The six RL baselines (resumable; days on 2 CPU cores, see docs/rl.md).
+train-rl: setup
+	$(PY) -m agents.rl.baselines --steps 100000
 
 bench: setup
 	@for b in bench/*.py; do echo "== $$b"; $(PY) $$b || exit 1; done

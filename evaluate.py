@@ -37,7 +37,7 @@ class EvalConfig:
     """Comma-separated policies, or `all`: oracle, aotnet, sac/raw, sac/raw_jp, sac/aot, tqc/raw, tqc/raw_jp, tqc/aot."""
     tasks: str = "all"
     """Comma-separated task names (e.g. OpenDoor,OpenCabinetDrawer), or `all` for the 17 tasks."""
-    episodes: int = 3
+    episodes: int = 5
     """Episodes per task (distinct instances in key order, cycling if a task has fewer)."""
     split: str = "test"
     """Asset split to evaluate on."""

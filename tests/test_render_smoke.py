@@ -15,6 +15,10 @@ def test_sapien_camera_sees_a_box():
     builder = scene.create_actor_builder()
     builder.add_box_visual(half_size=[0.1, 0.1, 0.1])
     builder.build_static(name="box")
+    # ManiSkill switches the global camera shader (its "minimal" one has no Position picture), so
+    # this camera asks for SAPIEN's default shader and puts the setting back.
+    shader = sapien.render.get_camera_shader_dir()
+    sapien.render.set_camera_shader_dir("default")
     try:
         camera = scene.add_camera("smoke", 64, 64, 1.0, 0.01, 10.0)
     except RuntimeError as e:  # pragma: no cover - only on a broken set-up
@@ -22,6 +26,8 @@ def test_sapien_camera_sees_a_box():
             f"SAPIEN found no Vulkan rendering device ({e}). Run `make setup`, which installs "
             "Mesa >= 24.3 (libvulkan1, mesa-vulkan-drivers) from bookworm-backports."
         ) from e
+    finally:
+        sapien.render.set_camera_shader_dir(shader)
     camera.set_local_pose(sapien.Pose([-0.6, 0.0, 0.0]))  # looks along +x at the box
     scene.update_render()
     camera.take_picture()

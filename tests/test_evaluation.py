@@ -96,3 +96,17 @@ def test_bad_names_are_refused():
         ev.resolve_tasks("OpenDoor,OpenTheFridge")
     assert ev.resolve_tasks("AOT/OpenDoor-v0,OpenCabinetDrawer") == ["OpenDoor", "OpenCabinetDrawer"]
     assert len(ev.resolve_tasks("all")) == 17
+
+
+def test_failures_are_blamed_on_the_first_stage_that_failed():
+    from agents.report import failure_stage
+
+    base = {"success": False, "joint_type_correct": True, "axis_error_deg": 3.0, "pivot_error_m": 0.02,
+            "grasp_on_part": True}
+    assert failure_stage(base | {"success": True}) is None
+    assert failure_stage(base | {"joint_type_correct": False, "axis_error_deg": 80.0}) == "perception: joint type"
+    assert failure_stage(base | {"axis_error_deg": 40.0, "grasp_on_part": False}) == "perception: axis"
+    assert failure_stage(base | {"pivot_error_m": 0.3}) == "perception: pivot"
+    assert failure_stage(base | {"grasp_on_part": False}) == "grasp: off the part"
+    assert failure_stage(base).startswith("interaction")
+    assert failure_stage({"success": False}) is None  # no estimate recorded (not an AOTNet row)

@@ -139,7 +139,7 @@ class AOTNetAgent:
         grasp, source = choose_grasp(geometric_grasps(p), grounded, part0, kin, front)
         mode = grounded.mode if source == "cloud" else "grasp"
         self.controller = InteractionController(grasp, kin, mode=mode)
-        self.kinematics = kin
+        self.perception, self.kinematics = p, kin
         self.diagnostics = {
             "estimated_joint_type": kin.joint_type,
             "estimated_axis": kin.axis.tolist(),

@@ -4,8 +4,10 @@
     python evaluate.py --policies oracle,aotnet --tasks OpenDoor,OpenCabinetDrawer --episodes 2
     python evaluate.py --table --asset-source partnet --dataset-dir DIR
 
-Writes the JSON first (`--out`), then renders `table.md` and `success_by_task.png` beside it
-(and, with `--table`, the README's table) from that JSON.
+Writes the JSON first (`--out`), then renders the table and plot beside it from that JSON:
+`table.md` and `success_by_task.png` for `eval.json` (the default with `--table`, which also
+updates the README's table and results/README.md), `<name>_table.md` and
+`<name>_success_by_task.png` for any other `<name>.json`.
 """
 
 from __future__ import annotations
@@ -127,7 +129,7 @@ def main(cfg: EvalConfig) -> dict:
     out.write_text(json.dumps(result, indent=1))
     report.render_all(out, readme=ROOT / "README.md" if cfg.table else None)
     print(report.summary_table(result))
-    print(f"\nwrote {out} and {out.parent / 'table.md'} in {wall:.0f} s")
+    print(f"\nwrote {out} and its table and plot beside it in {wall:.0f} s")
     return result
 
 

@@ -13,7 +13,9 @@ from __future__ import annotations
 import importlib
 import math
 import multiprocessing as mp
+import sys
 import time
+import traceback
 from collections import defaultdict
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -191,30 +193,42 @@ def make_suite_env(task: str, obs_mode: str, settings: EnvSettings):
 
 
 def run_episode(env, agent: Agent, job: Job) -> dict:
-    """Run one episode; returns its row for the results JSON."""
+    """Run one episode; returns its row for the results JSON.
+
+    An exception raised by the agent ends the episode as a failure whose row carries the `error`
+    (and the traceback goes to stderr), so one bad instance never loses a whole table; `_Worker`
+    does the same for errors of the env, prefixed `env:`. Both are bugs to fix, listed in the JSON.
+    """
     t0 = time.perf_counter()
     obs, info = env.reset(seed=job.seed, options={"object_id": job.object_id, "joint": job.joint})
-    if getattr(agent, "privileged", False):
-        agent.reset(obs, info, env=env)
-    else:
-        agent.reset(obs, info)
     success, best_open, steps = bool(info.get("success", False)), float(info["open_fraction"]), 0
-    done = False
-    while not done:
-        obs, _, terminated, truncated, info = env.step(agent.act(obs, info))
-        steps += 1
-        success = success or bool(info["success"])
-        best_open = max(best_open, float(info["open_fraction"]))
-        done = terminated or truncated
+    error = None
+    try:
+        if getattr(agent, "privileged", False):
+            agent.reset(obs, info, env=env)
+        else:
+            agent.reset(obs, info)
+        done = False
+        while not done:
+            action = agent.act(obs, info)
+            obs, _, terminated, truncated, info = env.step(action)
+            steps += 1
+            success = success or bool(info["success"])
+            best_open = max(best_open, float(info["open_fraction"]))
+            done = terminated or truncated
+    except Exception as e:  # noqa: BLE001 - the agent's failure is recorded, not fatal
+        error = f"{type(e).__name__}: {e}"
+        print(f"episode {job} failed in the agent:\n{traceback.format_exc()}", file=sys.stderr)
     row = asdict(job) | {
-        "success": success,
+        "success": success and error is None,
         "open_fraction": float(info["open_fraction"]),
         "max_open_fraction": best_open,
         "steps": steps,
         "wall_s": round(time.perf_counter() - t0, 3),
+        "error": error,
     }
     metrics = getattr(agent, "episode_metrics", None)
-    if callable(metrics):
+    if callable(metrics) and error is None:
         row |= metrics()
         if "estimated_axis" in row:
             row |= perception_errors(env, row)
@@ -262,11 +276,17 @@ class _Worker:
         spec = POLICIES.get(job.policy)
         obs_mode = spec.obs_mode if spec else "raw"
         key = (job.task, obs_mode)
-        if key not in self.envs:
-            self.envs[key] = self.make_env(job.task, obs_mode, self.settings)
-        if job.policy not in self.agents:
-            self.agents[job.policy] = self.make_agent(job.policy)
-        return run_episode(self.envs[key], self.agents[job.policy], job)
+        try:
+            if key not in self.envs:
+                self.envs[key] = self.make_env(job.task, obs_mode, self.settings)
+            if job.policy not in self.agents:
+                self.agents[job.policy] = self.make_agent(job.policy)
+            return run_episode(self.envs[key], self.agents[job.policy], job)
+        except Exception as e:  # noqa: BLE001 - an env that fails on one instance must not end the table
+            print(f"episode {job} failed in the env:\n{traceback.format_exc()}", file=sys.stderr)
+            self.envs.pop(key, None)  # its state is unknown now: build it again for the next job
+            return asdict(job) | {"success": False, "open_fraction": 0.0, "max_open_fraction": 0.0, "steps": 0,
+                                  "wall_s": 0.0, "error": f"env: {type(e).__name__}: {e}"}
 
 
 def _make_agent(name: str) -> Agent:

@@ -204,6 +204,8 @@ def _edge_grasp(points: np.ndarray, kin: KinematicModel, outward: np.ndarray) ->
             radial = np.cross(outward, radial)
         if radial[2] < 0:
             radial = -radial
+    if np.linalg.norm(radial) < 1e-6:  # opening along the axis itself: any in-plane direction is an edge
+        radial = _in_plane_axes(points, outward)[0]
     radial /= np.linalg.norm(radial)
     d = points @ radial
     edge = points[d >= d.max() - 0.02]
@@ -355,7 +357,9 @@ def ground_truth_aot_vector(env) -> np.ndarray:
         return cache[env.instance.key][0]
     kin = ground_truth_kinematics(env)
     grounded = ground_grasp(part_points_world(env), kin, env.front, object_points_world(env))
-    fit = fit_geometric_aot(grounded.region)
+    # A region too small to fit (a sliver of an edge) is replaced by the whole part.
+    region = grounded.region if len(grounded.region) >= 8 else part_points_world(env)
+    fit = fit_geometric_aot(region)
     env.aot_gt_fit = fit
     spec = env.joint_spec_world()
     vec = encode_aot(aot_vector_layout(), fit["template"], fit["params"], fit["pose"], kin.joint_type,

@@ -134,7 +134,11 @@ PIVOT_FAIL_M = 0.10
 
 def failure_stage(row: dict) -> str | None:
     """The first stage that went wrong in a failed AOTNet episode (None for a success or no estimate)."""
-    if row["success"] or "joint_type_correct" not in row:
+    if row["success"]:
+        return None
+    if row.get("error"):
+        return "error: the agent or env raised (see the row's `error`)"
+    if "joint_type_correct" not in row:
         return None
     if not row["joint_type_correct"]:
         return "perception: joint type"
@@ -191,11 +195,14 @@ then more training of the networks (`docs/aotnet.md`).
 
 
 def render_all(json_path: Path, results_dir: Path | None = None, readme: Path | None = None) -> None:
-    result = json.loads(Path(json_path).read_text())
-    results_dir = results_dir or Path(json_path).parent
-    (results_dir / "table.md").write_text(render_markdown(result) + "\n## AOTNet failures by stage\n\n"
-                                          + failure_analysis(result))
-    render_plot(result, results_dir / "success_by_task.png")
+    json_path = Path(json_path)
+    result = json.loads(json_path.read_text())
+    results_dir = results_dir or json_path.parent
+    # The table's own files are table.md / success_by_task.png; other runs are named after their JSON.
+    prefix = "" if json_path.name == "eval.json" else f"{json_path.stem}_"
+    (results_dir / f"{prefix}table.md").write_text(render_markdown(result) + "\n## AOTNet failures by stage\n\n"
+                                                   + failure_analysis(result))
+    render_plot(result, results_dir / f"{prefix}success_by_task.png")
     if readme is not None:  # the published table: also the repo's README and results/README.md
         update_readme(result, readme)
         (results_dir / "README.md").write_text(RESULTS_README.format(failures=failure_analysis(result)))
@@ -204,4 +211,4 @@ def render_all(json_path: Path, results_dir: Path | None = None, readme: Path | 
 if __name__ == "__main__":
     path = Path(sys.argv[1] if len(sys.argv) > 1 else "results/eval.json")
     render_all(path, readme=Path(__file__).resolve().parents[1] / "README.md")
-    print(f"rendered {path.parent / 'table.md'} and {path.parent / 'success_by_task.png'}")
+    print(f"rendered the table and plot of {path} beside it")

@@ -22,7 +22,8 @@ NOVEL_CATEGORIES = ("Bucket", "KitchenPot", "Safe", "Table", "WashingMachine")
 CATEGORIES = tuple(sorted(TRAIN_CATEGORIES + NOVEL_CATEGORIES))
 
 # Real-world size of each category: the largest side of the object's axis-aligned bounding box,
-# in metres. Procedural objects are generated within ±25% of it; real objects are rescaled to it.
+# in metres. Procedural bodies are drawn within about ±25% of it (parts such as spouts and handles
+# may stick out further); real objects are rescaled to it.
 CATEGORY_SIZE_M: dict[str, float] = {
     "Box": 0.35,
     "Bucket": 0.35,

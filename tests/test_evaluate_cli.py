@@ -30,7 +30,7 @@ def test_oracle_and_aotnet_end_to_end(tmp_path):
         assert {"policy", "task", "category", "object_id", "joint", "seed", "success", "open_fraction",
                 "steps", "wall_s"} <= set(r)
     assert all("axis_error_deg" in r for r in rows if r["policy"] == "aotnet")
-    assert (tmp_path / "table.md").exists() and (tmp_path / "success_by_task.png").stat().st_size > 0
+    assert (tmp_path / "eval_table.md").exists() and (tmp_path / "eval_success_by_task.png").stat().st_size > 0
 
 
 @pytest.mark.parametrize("flags, message", [

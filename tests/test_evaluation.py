@@ -110,3 +110,21 @@ def test_failures_are_blamed_on_the_first_stage_that_failed():
     assert failure_stage(base | {"grasp_on_part": False}) == "grasp: off the part"
     assert failure_stage(base).startswith("interaction")
     assert failure_stage({"success": False}) is None  # no estimate recorded (not an AOTNet row)
+
+
+class Crashing(Scripted):
+    def act(self, obs, info):
+        raise ValueError("no grasp found")
+
+
+def test_an_agent_error_is_a_recorded_failure_not_a_crash():
+    job = ev.Job("crash", "OpenDoor", "c", "obj0", "j", 0)
+    row = ev.run_episode(FakeEnv("OpenDoor"), Crashing(1.0), job)
+    assert row["success"] is False and row["steps"] == 0
+    assert row["error"] == "ValueError: no grasp found"
+
+
+def test_errors_count_as_their_own_stage():
+    from agents.report import failure_stage
+
+    assert failure_stage({"success": False, "error": "env: ValueError: x"}).startswith("error")

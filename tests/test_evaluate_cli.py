@@ -13,7 +13,7 @@ import evaluate  # noqa: E402
 
 
 def test_oracle_and_aotnet_end_to_end(tmp_path):
-    out = tmp_path / "eval.json"
+    out = tmp_path / "run.json"
     cmd = [sys.executable, str(ROOT / "evaluate.py"), "--policies", "oracle,aotnet", "--tasks",
            "OpenDoor,OpenCabinetDrawer", "--episodes", "2", "--workers", "2", "--out", str(out)]
     proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=600)
@@ -30,7 +30,8 @@ def test_oracle_and_aotnet_end_to_end(tmp_path):
         assert {"policy", "task", "category", "object_id", "joint", "seed", "success", "open_fraction",
                 "steps", "wall_s"} <= set(r)
     assert all("axis_error_deg" in r for r in rows if r["policy"] == "aotnet")
-    assert (tmp_path / "eval_table.md").exists() and (tmp_path / "eval_success_by_task.png").stat().st_size > 0
+    # A run other than the published eval.json renders <name>_table.md and <name>_success_by_task.png.
+    assert (tmp_path / "run_table.md").exists() and (tmp_path / "run_success_by_task.png").stat().st_size > 0
 
 
 @pytest.mark.parametrize("flags, message", [

@@ -183,16 +183,18 @@ def make_suite_env(task: str, obs_mode: str, settings: EnvSettings):
         kwargs["dataset_dir"] = settings.dataset_dir
     if settings.record_dir:
         kwargs["render_mode"] = "rgb_array"
-    env = gym.make(get_task(task).env_id, **kwargs)
-    if settings.record_dir:
-        env = gym.wrappers.RecordVideo(
-            env, settings.record_dir, episode_trigger=lambda _: True, disable_logger=True,
-            name_prefix=f"{task}__{obs_mode}",
-        )
-    return env
+    return gym.make(get_task(task).env_id, **kwargs)
 
 
-def run_episode(env, agent: Agent, job: Job) -> dict:
+def write_video(frames: list[np.ndarray], path: Path, fps: int = 20) -> None:
+    """Frames (H, W, 3) uint8 -> an mp4 (imageio's bundled ffmpeg; gymnasium's recorder needs moviepy)."""
+    import imageio
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    imageio.mimsave(path, frames, fps=fps, macro_block_size=1)
+
+
+def run_episode(env, agent: Agent, job: Job, record_dir: str | None = None) -> dict:
     """Run one episode; returns its row for the results JSON.
 
     An exception raised by the agent ends the episode as a failure whose row carries the `error`
@@ -203,6 +205,7 @@ def run_episode(env, agent: Agent, job: Job) -> dict:
     obs, info = env.reset(seed=job.seed, options={"object_id": job.object_id, "joint": job.joint})
     success, best_open, steps = bool(info.get("success", False)), float(info["open_fraction"]), 0
     error = None
+    frames = [env.render()] if record_dir else []
     try:
         if getattr(agent, "privileged", False):
             agent.reset(obs, info, env=env)
@@ -213,12 +216,17 @@ def run_episode(env, agent: Agent, job: Job) -> dict:
             action = agent.act(obs, info)
             obs, _, terminated, truncated, info = env.step(action)
             steps += 1
+            if record_dir:
+                frames.append(env.render())
             success = success or bool(info["success"])
             best_open = max(best_open, float(info["open_fraction"]))
             done = terminated or truncated
     except Exception as e:  # noqa: BLE001 - the agent's failure is recorded, not fatal
         error = f"{type(e).__name__}: {e}"
         print(f"episode {job} failed in the agent:\n{traceback.format_exc()}", file=sys.stderr)
+    if record_dir:
+        name = f"{job.policy.replace('/', '-')}__{job.task}__{job.object_id}__{job.joint}__{job.seed}.mp4"
+        write_video(frames, Path(record_dir) / name)
     row = asdict(job) | {
         "success": success and error is None,
         "open_fraction": float(info["open_fraction"]),
@@ -281,7 +289,7 @@ class _Worker:
                 self.envs[key] = self.make_env(job.task, obs_mode, self.settings)
             if job.policy not in self.agents:
                 self.agents[job.policy] = self.make_agent(job.policy)
-            return run_episode(self.envs[key], self.agents[job.policy], job)
+            return run_episode(self.envs[key], self.agents[job.policy], job, self.settings.record_dir)
         except Exception as e:  # noqa: BLE001 - an env that fails on one instance must not end the table
             print(f"episode {job} failed in the env:\n{traceback.format_exc()}", file=sys.stderr)
             self.envs.pop(key, None)  # its state is unknown now: build it again for the next job

@@ -128,3 +128,19 @@ def test_errors_count_as_their_own_stage():
     from agents.report import failure_stage
 
     assert failure_stage({"success": False, "error": "env: ValueError: x"}).startswith("error")
+
+
+class RenderingFakeEnv(FakeEnv):
+    def render(self):
+        return np.full((16, 16, 3), 10 * self.t, np.uint8)
+
+
+def test_record_writes_one_video_per_episode(tmp_path):
+    job = ev.Job("sac/raw", "OpenDoor", "c", "obj0", "j", 3)
+    row = ev.run_episode(RenderingFakeEnv("OpenDoor"), Scripted(1.0), job, record_dir=str(tmp_path))
+    assert row["success"]
+    video = tmp_path / "sac-raw__OpenDoor__obj0__j__3.mp4"
+    assert video.stat().st_size > 0
+    import imageio
+
+    assert len(imageio.mimread(video)) == row["steps"] + 1  # the reset frame and one per step

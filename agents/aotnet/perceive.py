@@ -82,6 +82,8 @@ class Perception:
     """Wall time of `perceive` (segmentation + networks [+ refinement])."""
     moving_mask: Tensor | None = None
     """(N,) bool: the initial-cloud points segmented as the moving part."""
+    final_moving_mask: Tensor | None = None
+    """(M,) bool: the final-cloud points segmented as the moving part."""
 
 
 @dataclass
@@ -192,7 +194,7 @@ def _perceive(initial: Tensor, final: Tensor, model: AOTNetModels | None, refine
     else:
         reasons.append("no geometric network loaded (see agents/aotnet/weights/)")
     return Perception(kin, geo, seg.num_moving, bool(reasons), reasons, time.perf_counter() - start,
-                      seg.initial_mask)
+                      seg.initial_mask, seg.final_mask)
 
 
 __all__ = ["perceive", "load_default_model", "Perception", "KinematicAOT", "GeometricAOT", "AOTNetModels",

@@ -28,7 +28,6 @@ import torch
 
 from agents.aotnet.perceive import Perception, load_default_model, perceive
 from agents.aotnet.refine import fit_joint_motion
-from agents.aotnet.segment import segment_moving
 from agents.controller import InteractionController, KinematicModel
 from agents.oracle import GroundedGrasp, ground_grasp
 
@@ -79,12 +78,18 @@ def geometric_grasps(p: Perception) -> np.ndarray:
     import aot_core
 
     t = aot_core.get(p.geometric.template)
-    params = p.geometric.params[None].float()
-    lo, hi = t.param_low.to(params), t.param_high.to(params)
-    params = torch.minimum(torch.maximum(params, lo), hi)
     with torch.no_grad():
-        g = t.grasps(params, pose=p.geometric.pose[None].float())[0]
+        g = t.grasps(geometric_params(p), pose=p.geometric.pose[None].float())[0]
     return g.numpy().astype(np.float64)
+
+
+def geometric_params(p: Perception) -> torch.Tensor:
+    """The geometric AOT's parameters (1, n), clamped into the template's ranges, so that the
+    template's own range checks accept them whatever the estimate."""
+    import aot_core
+
+    t = aot_core.get(p.geometric.template)
+    return p.geometric.params[None].float().clamp(t.param_low, t.param_high)
 
 
 def choose_grasp(candidates: np.ndarray, fallback: GroundedGrasp, part: np.ndarray, kin: KinematicModel,
@@ -128,8 +133,7 @@ class AOTNetAgent:
         final = np.asarray(obs["cloud_final"], np.float64)
         t_initial, t_final = torch.as_tensor(initial, dtype=torch.float32), torch.as_tensor(final, dtype=torch.float32)
         p = perceive(t_initial, t_final, self.model)
-        seg = segment_moving(t_initial, t_final)  # the same segmentation perceive ran, for both placements
-        mask0, mask1 = seg.initial_mask.numpy(), seg.final_mask.numpy()
+        mask0, mask1 = p.moving_mask.numpy(), p.final_moving_mask.numpy()
         if mask0.sum() < 4 or mask1.sum() < 4:  # nothing moved visibly: fall back to the whole clouds
             mask0, mask1 = np.ones(len(initial), bool), np.ones(len(final), bool)
         part0, part1, static = initial[mask0], final[mask1], initial[~mask0]

@@ -48,7 +48,7 @@ def main(cfg: VisualizeConfig) -> Path:
 
     import aot_core
     import aot_envs  # noqa: F401
-    from agents.aotnet.policy import AOTNetAgent
+    from agents.aotnet.policy import AOTNetAgent, geometric_params
     from aot_envs.tasks import get_task
 
     kwargs = dict(obs_mode="raw", asset_source=cfg.asset_source, split=cfg.split, render_mode="rgb_array")
@@ -79,8 +79,7 @@ def main(cfg: VisualizeConfig) -> Path:
     p = agent.perception
     if p.geometric is not None:
         t = aot_core.get(p.geometric.template)
-        params = p.geometric.params[None].float().clamp(t.param_low, t.param_high)
-        v, f = t.mesh(params, pose=p.geometric.pose[None].float())
+        v, f = t.mesh(geometric_params(p), pose=p.geometric.pose[None].float())
         ax2.plot_trisurf(*v[0].detach().numpy().T, triangles=f.numpy(), color="tab:green", alpha=0.35)
     part = initial[p.moving_mask.numpy()] if p.moving_mask is not None else initial
     ax2.scatter(*part.T, s=2, c="tab:red", label="moving part")

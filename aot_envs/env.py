@@ -8,6 +8,7 @@ only decides which (object, joint) instances are drawn. Users normally reach it 
 from __future__ import annotations
 
 import importlib
+import math
 from typing import Any, Callable
 
 import numpy as np
@@ -26,6 +27,7 @@ from aot_envs import EPISODE_STEPS
 from aot_envs.assets.instance import Instance
 from aot_envs.assets import loading
 from aot_envs.camera import CameraSpec, add_depth_noise, camera_points_to_world, crop_and_resample, sample_camera_eye
+from aot_envs.gripper import AOTFloatingPandaGripper
 from aot_envs.observations import JOINT_TYPES, check_obs_mode
 from aot_envs.tasks import OPEN_ANY_PART, get_task
 
@@ -220,17 +222,26 @@ class AOTEnv(BaseEnv):
         return CameraConfig("render_camera", pose, 512, 512, fov=1.0, near=0.01, far=100)
 
     def _load_agent(self, options: dict):
-        super()._load_agent(options, sapien.Pose(q=_matrix_to_quat(ROBOT_BASE_ROTATION).tolist()))
+        # BaseEnv builds the agent named by `robot_uids`; a class there is built as is. The default
+        # gripper gets the same robot with the lean CPU controller of `aot_envs.gripper`.
+        uids = self.robot_uids
+        if uids == AOTFloatingPandaGripper.uid:
+            self.robot_uids = AOTFloatingPandaGripper
+        try:
+            super()._load_agent(options, sapien.Pose(q=_matrix_to_quat(ROBOT_BASE_ROTATION).tolist()))
+        finally:
+            self.robot_uids = uids
+        rot = torch.as_tensor(ROBOT_BASE_ROTATION, dtype=torch.float32, device=self.device)
+        self._world_to_base = torch.block_diag(rot, rot)
+        """(6, 6): a row-vector (translation, rotation) action in world axes times this is in base axes."""
 
     def _step_action(self, action):
         """Actions arrive in world axes (translation and rotation); the controller wants base axes."""
         if action is not None and not isinstance(action, dict):
-            a = torch.as_tensor(action, dtype=torch.float32, device=self.device).clone()
+            a = torch.as_tensor(action, dtype=torch.float32, device=self.device)
             batched = a.ndim == 2
             a = a if batched else a[None]
-            to_base = torch.as_tensor(ROBOT_BASE_ROTATION.T, dtype=torch.float32, device=self.device)
-            a[:, 0:3] = a[:, 0:3] @ to_base.T
-            a[:, 3:6] = a[:, 3:6] @ to_base.T
+            a = torch.cat([a[:, :6] @ self._world_to_base, a[:, 6:]], dim=1)
             action = a if batched else a[0]
         return super()._step_action(action)
 
@@ -252,13 +263,17 @@ class AOTEnv(BaseEnv):
         self._target_index = self.loaded.joint_index
         self.joint_type = self.instance.joint_kind
         self._part_ids = np.array([self.target_link._objs[0].entity.per_scene_id])
-        self._part_points_local = torch.as_tensor(
-            self._sample_part_points(NUM_PART_POINTS), dtype=torch.float32, device=self.device)
+        self._part_points_local_np = self._sample_part_points(NUM_PART_POINTS)
+        """(NUM_PART_POINTS, 3) points on the moving part, link frame (also as the tensor below)."""
+        self._part_points_local = torch.as_tensor(self._part_points_local_np, dtype=torch.float32, device=self.device)
         lo, hi = self.loaded.bounds
         offset = self._object_pose[0, :3].cpu().numpy()
         self.object_bounds = (lo + offset, hi + offset)
         """World bounding box of the object at rest: (3,), (3,)."""
         self._tcp_offset = None  # the TCP's offset from the root joints, measured at the first placement
+        watched = (self.agent.finger1_link, self.agent.finger2_link, self.agent.robot.links_map["panda_hand"])
+        self._contact_roles = {link._objs[0].entity: role for role, link in enumerate(watched)}
+        """CPU contacts: entity -> 0 (left finger), 1 (right finger), 2 (hand); others are skipped."""
 
     def part_mesh(self, visual: bool = True) -> trimesh.Trimesh:
         """The moving part's mesh in its link frame (visual meshes by default, else collision)."""
@@ -314,6 +329,7 @@ class AOTEnv(BaseEnv):
     def _initialize_episode(self, env_idx: torch.Tensor, options: dict):
         rng = self._batched_episode_rng[0]
         b = len(env_idx)
+        self._episode_obs_cache = None  # rebuilt at the end, once the goal clouds and AOTs are known
         self.object.set_pose(Pose.create(self._object_pose.repeat(b, 1)))
         self.set_open_fraction(0.0)
         self._steps_since_contact = torch.full((self.num_envs,), 10**6, dtype=torch.int64, device=self.device)
@@ -327,6 +343,7 @@ class AOTEnv(BaseEnv):
         self._aot_vector = None
         if self._aot_provider is not None:
             self._aot_vector = np.asarray(self._aot_provider(self), np.float32)
+        self._episode_obs_cache = self._episode_obs()
 
     def _part_center_world(self) -> np.ndarray:
         pts = self._part_points_world()[0]
@@ -334,8 +351,31 @@ class AOTEnv(BaseEnv):
 
     def _part_points_world(self) -> torch.Tensor:
         """(B, NUM_PART_POINTS, 3) points on the moving part, world."""
-        m = self.target_link.pose.to_transformation_matrix()  # (B, 4, 4)
+        m = self._target_link_matrix()
         return self._part_points_local @ m[:, :3, :3].transpose(1, 2) + m[:, None, :3, 3]
+
+    def _target_link_matrix(self) -> torch.Tensor:
+        """(B, 4, 4) world pose of the moving link."""
+        if self.gpu_sim_enabled:
+            return self.target_link.pose.to_transformation_matrix()
+        # One env on the CPU: SAPIEN's own matrix skips ManiSkill's batched quaternion ops.
+        m = self.target_link._objs[0].entity_pose.to_transformation_matrix()
+        return torch.as_tensor(m, dtype=torch.float32, device=self.device)[None]
+
+    def _tcp_to_part_distance(self) -> torch.Tensor:
+        """(B,) distance from the TCP to the nearest of the part's sample points.
+
+        The TCP is moved into the link frame, so that the points need not be moved.
+        """
+        if self.gpu_sim_enabled:
+            m = self.target_link.pose.to_transformation_matrix()
+            tcp_local = ((self.agent.tcp.pose.p - m[:, :3, 3])[:, None] @ m[:, :3, :3])  # (B, 1, 3)
+            return torch.linalg.norm(self._part_points_local - tcp_local, dim=-1).min(dim=1).values
+        # One env on the CPU: a few numpy ops on SAPIEN's poses instead of a dozen small torch ops.
+        m = self.target_link._objs[0].entity_pose.to_transformation_matrix()
+        tcp_local = (self.agent.tcp._objs[0].entity_pose.p - m[:3, 3]) @ m[:3, :3]
+        gap = self._part_points_local_np - tcp_local
+        return torch.tensor([np.sqrt(np.einsum("ij,ij->i", gap, gap).min())], dtype=torch.float32, device=self.device)
 
     def set_open_fraction(self, fraction: float):
         """Set the target joint to a fraction of its range (0 = closed, 1 = fully open); velocities zeroed."""
@@ -421,32 +461,46 @@ class AOTEnv(BaseEnv):
     def _contacts(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """(fingers touching anything (B, 2), fingers touching the part (B, 2), hand touching the part (B,)).
 
-        On the CPU the contact list is read once per control step (ManiSkill's helpers read it once per
-        query); the GPU path uses ManiSkill's batched queries.
+        A contact counts above 1e-3 N. On the CPU the contact list is read once per control step
+        (ManiSkill's helpers read it once per query) and only contacts of the fingers or the hand
+        (`_contact_roles`) are looked at; the GPU path uses ManiSkill's batched queries.
         """
-        fingers = (self.agent.finger1_link, self.agent.finger2_link)
-        hand = self.agent.robot.links_map["panda_hand"]
         if self.gpu_sim_enabled:
+            fingers = (self.agent.finger1_link, self.agent.finger2_link)
+            hand = self.agent.robot.links_map["panda_hand"]
             force = lambda a, b: torch.linalg.norm(self.scene.get_pairwise_contact_forces(a, b), dim=-1) > 1e-3
             net = self.agent.robot.get_net_contact_forces(["panda_leftfinger", "panda_rightfinger"])
             on_part = torch.stack([force(f, self.target_link) for f in fingers], dim=1)
             return torch.linalg.norm(net, dim=-1) > 1e-3, on_part, force(hand, self.target_link)
-        ents = [f._objs[0].entity for f in fingers]
-        hand_ent, part_ent = hand._objs[0].entity, self.target_link._objs[0].entity
-        any_touch, part_touch, hand_touch = [False, False], [False, False], False
+        roles, part_ent = self._contact_roles, self.target_link._objs[0].entity
+        touch = [False] * 5  # finger 0 / 1 touching anything, finger 0 / 1 touching the part, hand on the part
         for contact in self.scene.px.get_contacts():
-            impulse = sum(np.linalg.norm(p.impulse) for p in contact.points)
-            if impulse / self.scene.timestep <= 1e-3:
-                continue
             a, b = contact.bodies[0].entity, contact.bodies[1].entity
-            for i, e in enumerate(ents):
-                if e is a or e is b:
-                    any_touch[i] = True
-                    part_touch[i] = part_touch[i] or part_ent is a or part_ent is b
-            hand_touch = hand_touch or {a, b} == {hand_ent, part_ent}
-        dev = self.device
-        return (torch.tensor([any_touch], device=dev), torch.tensor([part_touch], device=dev),
-                torch.tensor([hand_touch], device=dev))
+            role_a, role_b = roles.get(a), roles.get(b)
+            if role_a is None and role_b is None:  # most contacts: the object's own links, the ground
+                continue
+            if not self._impulse_exceeds(contact.points, 1e-3 * self.scene.timestep):
+                continue
+            for role, other in ((role_a, b), (role_b, a)):
+                if role is None:
+                    continue
+                if role < 2:
+                    touch[role] = True
+                    touch[2 + role] = touch[2 + role] or other is part_ent
+                else:
+                    touch[4] = touch[4] or other is part_ent
+        flags = torch.tensor([touch], device=self.device)  # (1, 5)
+        return flags[:, 0:2], flags[:, 2:4], flags[:, 4]
+
+    @staticmethod
+    def _impulse_exceeds(points, threshold: float) -> bool:
+        """Whether the contact's summed point impulse norms exceed `threshold` (stops once they do)."""
+        total = 0.0
+        for p in points:
+            total += math.hypot(*p.impulse)
+            if total > threshold:
+                return True
+        return False
 
     def _after_control_step(self):
         self._finger_contact, on_part, hand = self._contacts()
@@ -469,9 +523,7 @@ class AOTEnv(BaseEnv):
 
     def compute_dense_reward(self, obs: Any, action: torch.Tensor, info: dict) -> torch.Tensor:
         """Stages: reach the part (<= 1), grasp it (<= 1, half per finger), open it (<= 2); success = 4."""
-        tcp = self.agent.tcp.pose.p
-        dist = torch.linalg.norm(self._part_points_world() - tcp[:, None], dim=-1).min(dim=1).values
-        reach = 1 - torch.tanh(5 * dist)
+        reach = 1 - torch.tanh(5 * self._tcp_to_part_distance())
         grasp = getattr(self, "_fingers_on_part", torch.zeros_like(reach)) / 2
         opening = (info["open_fraction"] / SUCCESS_FRACTION).clamp(0, 1)
         reward = reach + grasp + 2 * opening
@@ -502,12 +554,23 @@ class AOTEnv(BaseEnv):
         )
         if not hasattr(self, "cloud_initial"):  # during BaseEnv's construction-time reset
             return obs
+        obs |= self._episode_obs_cache if self._episode_obs_cache is not None else self._episode_obs()
+        if self.aot_obs_mode == "raw_jp":
+            obs["part_pose"] = self.target_link.pose.raw_pose
+        return obs
+
+    def _episode_obs(self) -> dict[str, torch.Tensor]:
+        """The entries fixed for an episode (goal clouds, joint spec, AOT vector), tiled to (B, ...).
+
+        Built once at the end of `_initialize_episode`; a provider that reads the observation while
+        the episode is being set up gets them built afresh, without the AOT vector it is computing.
+        """
         b = self.num_envs
         tile = lambda x: torch.as_tensor(np.asarray(x), dtype=torch.float32, device=self.device).expand(b, *np.shape(x))
-        obs |= dict(cloud_initial=tile(self.cloud_initial), cloud_final=tile(self.cloud_final), cloud_valid=tile(self.cloud_valid))
+        obs = dict(cloud_initial=tile(self.cloud_initial), cloud_final=tile(self.cloud_final), cloud_valid=tile(self.cloud_valid),
+                    camera_eye=tile(self.camera_eye))
         if self.aot_obs_mode == "raw_jp":
             obs |= {k: tile(v) for k, v in self._joint_spec.items()}
-            obs["part_pose"] = self.target_link.pose.raw_pose
         if self._aot_vector is not None:
             obs["aot"] = tile(self._aot_vector)
         return obs

@@ -11,6 +11,7 @@ Every mode shares the agent's state; the modes differ in what they add (DESIGN.m
 | `cloud_initial` | (N, 3) | all | the object at 0% of the target joint, world, m |
 | `cloud_final` | (N, 3) | all | the object at 100% of the target joint, world, m |
 | `cloud_valid` | (2,) | all | 1 where the cloud is real, 0 where the crop was empty (then the cloud is zeros) |
+| `camera_eye` | (3,) | all | position of the goal clouds' camera, world, m (a calibrated camera: it tells what each view could see) |
 | `joint_type` | (2,) | raw_jp | one-hot (revolute, prismatic) |
 | `joint_axis` | (3,) | raw_jp | unit axis / direction, world |
 | `joint_pivot` | (3,) | raw_jp | a point on the axis, world, m (the joint origin for prismatic joints) |
@@ -70,6 +71,7 @@ def observation_space(obs_mode: str, num_points: int, aot_dim: int | None = None
         "cloud_initial": _box(-w, w, (num_points, 3)),
         "cloud_final": _box(-w, w, (num_points, 3)),
         "cloud_valid": _box(0, 1, (2,)),
+        "camera_eye": _box(-w, w, (3,)),
     }
     if obs_mode == "raw_jp":
         spaces |= {
@@ -92,8 +94,11 @@ def clip_to_space(obs: dict[str, np.ndarray], space: gym.spaces.Dict) -> dict[st
     """Cast to float32, replace non-finite values by 0 and clip into the space's bounds."""
     out = {}
     for key, sub in space.spaces.items():
-        x = np.nan_to_num(np.asarray(obs[key], dtype=np.float32), nan=0.0, posinf=0.0, neginf=0.0)
-        out[key] = np.clip(x.reshape(sub.shape), sub.low, sub.high).astype(np.float32)
+        x = np.asarray(obs[key], dtype=np.float32).reshape(sub.shape)
+        finite = np.isfinite(x)
+        if not finite.all():  # rare: only then pay for the masked copy
+            x = np.where(finite, x, np.float32(0))
+        out[key] = np.clip(x, sub.low, sub.high)  # float32 bounds: a new float32 array
     return out
 
 

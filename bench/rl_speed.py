@@ -2,9 +2,10 @@
 
     python bench/rl_speed.py            # writes results/bench/rl_speed.json
 
-All three use the same sizes: a flat observation of `OBS_DIM`, a `ACTION_DIM` action, actor and
-critics with 256x256 hidden layers, batch 256; SAC has 2 critics, TQC 5 critics x 25 quantiles.
-"torchrl" times `agents.rl.trainer.gradient_step` (what the trainer runs) on a batch sampled from
+All use the same sizes: a flat observation of `OBS_DIM`, a `ACTION_DIM` action, actor and critics
+with 256x256 hidden layers, batch 256; SAC has 2 critics, TQC 5 critics x 25 quantiles. The plain
+update is timed with the default Adam (the issue's reference, `torchrl_sac_over_plain`) and with
+PyTorch's fused Adam, which the trainer uses (`torchrl_sac_over_plain_fused_adam`). "torchrl" times `agents.rl.trainer.gradient_step` (what the trainer runs) on a batch sampled from
 the replay buffer `make_replay_buffer` builds; "update only" reuses one batch. The methods are
 timed in interleaved rounds (`UPDATES` updates each per round, `ROUNDS` rounds) and each reports its
 best round: this machine is shared, so load drifts during a run, and interleaving exposes every
@@ -71,15 +72,20 @@ def mlp(i: int, o: int) -> nn.Sequential:
                          nn.Linear(HIDDEN[1], o))
 
 
-def plain_sac_step_fn(data: TensorDict):
-    """A textbook SAC update (twin critics, tanh-Gaussian actor, learned temperature), no torchrl."""
+def plain_sac_step_fn(data: TensorDict, fused_adam: bool = False):
+    """A textbook SAC update (twin critics, tanh-Gaussian actor, learned temperature), no torchrl.
+
+    `fused_adam`: PyTorch's fused Adam kernel, which `agents.rl.factories.make_optimizer` uses: the
+    reference the issue asks for is the default Adam; this variant shows what the same kernel gives it.
+    """
     torch.manual_seed(0)
     actor, q1, q2 = mlp(OBS_DIM, 2 * ACTION_DIM), mlp(OBS_DIM + ACTION_DIM, 1), mlp(OBS_DIM + ACTION_DIM, 1)
     q1_t, q2_t = mlp(OBS_DIM + ACTION_DIM, 1), mlp(OBS_DIM + ACTION_DIM, 1)
     q1_t.load_state_dict(q1.state_dict())
     q2_t.load_state_dict(q2.state_dict())
     log_alpha = torch.zeros((), requires_grad=True)
-    opt = torch.optim.Adam([*actor.parameters(), *q1.parameters(), *q2.parameters(), log_alpha], lr=3e-4)
+    opt = torch.optim.Adam([*actor.parameters(), *q1.parameters(), *q2.parameters(), log_alpha], lr=3e-4,
+                           fused=fused_adam or None)
     critics, targets = [*q1.parameters(), *q2.parameters()], [*q1_t.parameters(), *q2_t.parameters()]
     obs_all, act_all = data["observation"], data["action"]
     next_all, rew_all = data["next", "observation"], data["next", "reward"]
@@ -141,7 +147,8 @@ def main() -> dict:
     threads = THREADS
     torch.set_num_threads(threads)
     data = transitions(20_000)
-    steps = {"plain_torch_sac_updates_per_s": plain_sac_step_fn(data)}
+    steps = {"plain_torch_sac_updates_per_s": plain_sac_step_fn(data),
+             "plain_torch_sac_fused_adam_updates_per_s": plain_sac_step_fn(data, fused_adam=True)}
     for algo in ("sac", "tqc"):
         with_sample, update_only = torchrl_step_fns(algo, data)
         steps[f"torchrl_{algo}_updates_per_s"] = with_sample
@@ -151,6 +158,9 @@ def main() -> dict:
     for clock_name, clock in (("wall", time.perf_counter), ("cpu", time.process_time)):
         rates = best_rates(steps, clock)
         rates["torchrl_sac_over_plain"] = rates["torchrl_sac_updates_per_s"] / rates["plain_torch_sac_updates_per_s"]
+        rates["torchrl_sac_over_plain_fused_adam"] = (rates["torchrl_sac_updates_per_s"]
+                                                      / rates["plain_torch_sac_fused_adam_updates_per_s"])
+        rates["torchrl_tqc_over_sac"] = rates["torchrl_tqc_updates_per_s"] / rates["torchrl_sac_updates_per_s"]
         result[clock_name] = rates
     result["target_ratio"] = 0.7
     result["meets_target_wall"] = result["wall"]["torchrl_sac_over_plain"] >= 0.7

@@ -224,3 +224,42 @@ def test_builds_with_several_envs_on_the_gpu(source):
     obs, reward, *_ = env.step(torch.zeros(2, 7))
     assert reward.shape == (2,)
     env.close()
+
+
+def test_lean_ee_controller_matches_maniskills_pd_ee_delta_pose(raw_env):
+    # `aot_envs.gripper` recomputes ManiSkill's pd_ee_delta_pose target in numpy: from the same state
+    # and action (in range, clipped, and with a rotation norm > 1) both give the same joint targets.
+    import torch
+    from mani_skill.agents.controllers.pd_ee_pose import PDEEPoseController
+
+    from aot_envs.gripper import LeanEEDeltaPoseController
+
+    root = raw_env.unwrapped.sim_env.agent.controller.controllers["root"]
+    assert isinstance(root, LeanEEDeltaPoseController)
+    raw_env.reset(seed=5)
+    rng = np.random.RandomState(1)
+    for i in range(12):
+        action = torch.tensor(rng.uniform(-1.5, 1.5, (1, 6)), dtype=torch.float32)
+        PDEEPoseController.set_action(root, action)
+        expected_qpos, expected_pose = root._target_qpos.clone(), root._target_pose.raw_pose.clone()
+        target = root.lean_target_pose(action)
+        root.set_action(action)
+        assert root._target_qpos.dtype == expected_qpos.dtype and root._target_qpos.shape == expected_qpos.shape
+        torch.testing.assert_close(root._target_qpos, expected_qpos, atol=1e-4, rtol=0)
+        pose = torch.tensor(np.concatenate([target.p, target.q]), dtype=torch.float32)[None]
+        sign = torch.sign((pose[:, 3:] * expected_pose[:, 3:]).sum())  # q and -q are one rotation
+        torch.testing.assert_close(pose[:, :3], expected_pose[:, :3], atol=1e-5, rtol=0)
+        torch.testing.assert_close(sign * pose[:, 3:], expected_pose[:, 3:], atol=1e-5, rtol=0)
+        raw_env.step(rng.uniform(-1, 1, 7).astype(np.float32))  # a new state for the next comparison
+
+
+def test_reach_distance_equals_the_nearest_part_point(raw_env):
+    import torch
+
+    sim = raw_env.unwrapped.sim_env
+    raw_env.reset(seed=2)
+    rng = np.random.RandomState(2)
+    for _ in range(5):
+        raw_env.step(rng.uniform(-1, 1, 7).astype(np.float32))
+        brute = torch.linalg.norm(sim._part_points_world() - sim.agent.tcp.pose.p[:, None], dim=-1).min(dim=1).values
+        torch.testing.assert_close(sim._tcp_to_part_distance(), brute, atol=1e-5, rtol=0)

@@ -172,3 +172,20 @@ def test_replay_contents_saves_filled_rows_and_keeps_eviction_order():
         b.extend(TensorDict({"a": torch.tensor([100.0])}, [1]))  # evicts the oldest (3) in both
     assert sorted(copy.storage.get(slice(0, 10))["a"].tolist()) == sorted(rb.storage.get(slice(0, 10))["a"].tolist())
     assert 3.0 not in copy.storage.get(slice(0, 10))["a"].tolist()
+
+
+def test_tensor_module_writes_what_tensordictmodule_writes():
+    from tensordict.nn import TensorDictModule
+
+    from agents.rl.tensor_module import TensorModule
+
+    net = torch.nn.Linear(3, 4)
+    split = lambda x: tuple(net(x).chunk(2, dim=-1))  # noqa: E731  (two outputs)
+    data = TensorDict({"obs": torch.randn(5, 3)}, [5])
+    outs = [cls(split, in_keys=["obs"], out_keys=["a", ("nested", "b")])(data.clone())
+            for cls in (TensorDictModule, TensorModule)]
+    assert set(outs[0].keys(True, True)) == set(outs[1].keys(True, True)) == {"obs", "a", ("nested", "b")}
+    for key in outs[0].keys(True, True):
+        torch.testing.assert_close(outs[0][key], outs[1][key])
+    with pytest.raises(RuntimeError, match="more out_keys"):  # tensordict's own errors are kept
+        TensorModule(lambda x: x, in_keys=["obs"], out_keys=["a", "b"])(data.clone())

@@ -186,3 +186,57 @@ class _Cat(nn.Module):
 
     def forward(self, obs, action):
         return self.net(torch.cat([obs, action], -1))
+
+
+def _pairwise_quantile_huber(quantiles, target):
+    """The definition, pair by pair: (N, B, Q), (B, K) -> loss (N, B), mean |TD| (N, B)."""
+    num_q = quantiles.shape[-1]
+    tau = (torch.arange(num_q, dtype=quantiles.dtype) + 0.5) / num_q
+    delta = target[None, :, None, :] - quantiles[..., :, None]  # (N, B, Q, K)
+    huber = torch.where(delta.abs() <= 1, 0.5 * delta ** 2, delta.abs() - 0.5)
+    weight = (tau[:, None] - (delta < 0).to(delta.dtype)).abs()
+    return (weight * huber).mean(dim=(-1, -2)), delta.abs().mean(dim=(-1, -2))
+
+
+def test_sorted_quantile_huber_equals_the_pairwise_definition_with_ties_and_kinks():
+    # The prefix-sum kernel must agree with the pair-by-pair loss, its gradient and the TD error,
+    # also where atoms tie with quantiles (the 1{y < q} step) or sit on the Huber kink |y - q| = 1.
+    from agents.rl.tqc_loss import quantile_huber_loss
+
+    gen = torch.Generator().manual_seed(0)
+    quantiles = (torch.randn(3, 6, 5, generator=gen, dtype=torch.float64) * 2).requires_grad_(True)
+    target = torch.randn(6, 7, generator=gen, dtype=torch.float64) * 2
+    with torch.no_grad():
+        target[0, :3] = quantiles[0, 0, 0]  # ties
+        target[1, :2] = quantiles[1, 1, 2] + 1.0  # kink above
+        target[1, 2:4] = quantiles[2, 1, 3] - 1.0  # kink below
+        target[2] = target[2, 0]  # one repeated atom
+    loss, td = quantile_huber_loss(quantiles, target)
+    (grad,) = torch.autograd.grad(loss.sum(), quantiles)
+    ref_loss, ref_td = _pairwise_quantile_huber(quantiles, target)
+    (ref_grad,) = torch.autograd.grad(ref_loss.sum(), quantiles)
+    torch.testing.assert_close(loss, ref_loss, rtol=1e-12, atol=1e-12)
+    torch.testing.assert_close(td, ref_td, rtol=1e-12, atol=1e-12)
+    torch.testing.assert_close(grad, ref_grad, rtol=1e-10, atol=1e-12)
+
+
+def test_foreach_soft_update_equals_torchrl_soft_update():
+    from torchrl.objectives import SoftUpdate
+
+    from agents.rl.soft_update import ForeachSoftUpdate
+
+    results = []
+    for updater_cls in (SoftUpdate, ForeachSoftUpdate):
+        loss = loss_for("sac", [1.0], gamma=0.9, num_critics=2, slope=0.5)
+        updater = updater_cls(loss, tau=0.25)
+        with torch.no_grad():  # move the sources away from their targets
+            for p in loss.qvalue_network_params.values(True, True):
+                p.add_(torch.arange(p.numel(), dtype=p.dtype).reshape(p.shape) + 1.0)
+        updater.step()
+        updater.step()
+        results.append(loss.target_qvalue_network_params.clone())
+    # target <- target + 0.25 (source - target), twice.
+    torch.testing.assert_close(results[0], results[1], rtol=0, atol=1e-6)
+    # The two critics' values (1) were moved by 1 and 2: their targets went 1 - 0.75^2 of the way.
+    expected = 1.0 + (1 - 0.75 ** 2) * torch.tensor([[1.0], [2.0]])
+    torch.testing.assert_close(results[1]["module", "values"], expected, rtol=0, atol=1e-6)

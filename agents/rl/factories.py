@@ -19,12 +19,14 @@ from torchrl.envs.gym_like import BaseInfoDictReader
 from torchrl.envs.libs.gym import GymWrapper
 from torchrl.modules import ProbabilisticActor
 from torchrl.modules.distributions import TanhNormal
-from torchrl.objectives import SACLoss, SoftUpdate
+from torchrl.objectives import SACLoss
 
 from agents.rl.cloud_bank import CloudBank
 from agents.rl.config import TrainConfig
 from agents.rl.encoders import ActorNet, CriticNet, ObservationEncoder, is_cloud_shape
 from agents.rl.multitask import UniformMultiTaskEnv
+from agents.rl.soft_update import ForeachSoftUpdate
+from agents.rl.tensor_module import TensorModule
 from agents.rl.tqc_loss import FusedTQCLoss
 
 SUCCESS_KEY = "success"
@@ -162,21 +164,21 @@ def make_actor_critic_from_specs(cfg: TrainConfig, observation_spec: Composite, 
 
     actor_net = ActorNet(encoder(cfg.seed), cfg.network.hidden, action_dim, cfg.network.scale_lb)
     actor = ProbabilisticActor(
-        TensorDictModule(actor_net, in_keys=in_keys, out_keys=["loc", "scale"]),
+        TensorModule(actor_net, in_keys=in_keys, out_keys=["loc", "scale"]),
         in_keys=["loc", "scale"], spec=action_spec, distribution_class=TanhNormal,
         distribution_kwargs={"low": action_spec.space.low, "high": action_spec.space.high},
         default_interaction_type=InteractionType.RANDOM, return_log_prob=False)
     out = 1 if cfg.algo == "sac" else cfg.loss.num_quantiles
     critic_net = CriticNet(encoder(cfg.seed + 1), cfg.network.hidden, action_dim, out)
-    critic = TensorDictModule(critic_net, in_keys=[*in_keys, "action"], out_keys=["state_action_value"])
+    critic = TensorModule(critic_net, in_keys=[*in_keys, "action"], out_keys=["state_action_value"])
     return actor, critic
 
 
 # ------------------------------------------------------------------------------------------ loss
 def make_loss(cfg: TrainConfig, actor: ProbabilisticActor, critic: TensorDictModule
-              ) -> tuple[SACLoss, SoftUpdate]:
+              ) -> tuple[SACLoss, ForeachSoftUpdate]:
     """torchrl's `SACLoss` (twin critics, L2) or `TQCLoss` (as `FusedTQCLoss`: the same loss with a
-    fused critic-loss kernel), with a TD(0) target and Polyak updates."""
+    sort-based critic-loss kernel), with a TD(0) target and Polyak updates (`SoftUpdate`'s, fused)."""
     # vmap over the critic ensemble is fastest for MLPs, but the cloud encoder's per-episode
     # deduplication needs data-dependent shapes, which vmap forbids: loop over critics then.
     common = dict(num_qvalue_nets=cfg.loss.critics(cfg.algo), alpha_init=cfg.loss.alpha_init,
@@ -190,15 +192,20 @@ def make_loss(cfg: TrainConfig, actor: ProbabilisticActor, critic: TensorDictMod
     else:
         raise ValueError(f"unknown algo {cfg.algo!r}; use sac or tqc")
     loss.make_value_estimator(gamma=cfg.loss.gamma)
-    return loss, SoftUpdate(loss, tau=cfg.loss.target_update_tau)
+    return loss, ForeachSoftUpdate(loss, tau=cfg.loss.target_update_tau)
 
 
 def make_optimizer(cfg: TrainConfig, loss: SACLoss) -> torch.optim.Adam:
-    """One Adam over actor, critics and temperature (one `step` per update)."""
+    """One Adam over actor, critics and temperature (one `step` per update).
+
+    PyTorch's fused Adam kernel (the same update rule in one call; CPU and CUDA) halves the
+    optimizer's time of a small-MLP update against the default per-parameter loop on the CPU.
+    """
     groups = [{"params": list(loss.actor_network_params.values(True, True))},
               {"params": list(loss.qvalue_network_params.values(True, True))},
               {"params": [loss.log_alpha]}]
-    return torch.optim.Adam(groups, lr=cfg.optim.lr)
+    fused = all(p.device.type in ("cpu", "cuda") for g in groups for p in g["params"])
+    return torch.optim.Adam(groups, lr=cfg.optim.lr, fused=fused or None)
 
 
 # ------------------------------------------------------------------------------------- collector

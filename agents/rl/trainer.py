@@ -13,19 +13,20 @@ import numpy as np
 import torch
 from tensordict import TensorDictBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
-from torchrl.objectives import SACLoss, SoftUpdate
+from torchrl.objectives import SACLoss
 
 from agents.rl import factories
 from agents.rl.checkpoint import replay_contents, restore_replay, save_run
 from agents.rl.cloud_bank import CLOUD_ID
 from agents.rl.config import TrainConfig
 from agents.rl.run_log import RunLog
+from agents.rl.soft_update import ForeachSoftUpdate
 
 MAX_EVAL_STEPS = 10_000
 """Guard on one evaluation episode's length; the env's own time limit ends it long before."""
 
 
-def gradient_step(loss: SACLoss, optimizer: torch.optim.Optimizer, target_updater: SoftUpdate,
+def gradient_step(loss: SACLoss, optimizer: torch.optim.Optimizer, target_updater: ForeachSoftUpdate,
                   batch: TensorDictBase) -> TensorDictBase:
     """One gradient step of actor, critics and temperature, then the Polyak target update.
 

@@ -326,7 +326,8 @@ def _episode(env, models, cfg: EvalConfig) -> dict:
     spec = env.joint_spec_world()
     initial = torch.as_tensor(env.cloud_initial, dtype=torch.float32)
     final = torch.as_tensor(env.cloud_final, dtype=torch.float32)
-    p = perceive(initial, final, models, refine_steps=cfg.env_refine_steps)
+    eye = torch.as_tensor(env.camera_eye, dtype=torch.float32)
+    p = perceive(initial, final, models, eye=eye, refine_steps=cfg.env_refine_steps)
     true_type = "revolute" if spec["joint_type"][0] > 0.5 else "prismatic"
     axis = torch.as_tensor(spec["joint_axis"], dtype=torch.float32)
     axis = axis / axis.norm()

@@ -5,9 +5,12 @@
     p = perceive(initial, final, model)         # (N, 3), (M, 3) world-frame float tensors
     p.kinematic.template, p.kinematic.axis, p.geometric.pose, p.low_confidence, p.latency_s
 
-Steps: (1) segment the moving part by comparing the clouds (`segment.py`); (2) the kinematic net
-on the part's initial and final placements; (3) the geometric net on the part's initial placement
-(optionally, both refined by gradient descent, `refine.py`); (4) everything in the world frame.
+Steps: (1) segment the moving part by comparing the clouds, with visibility reasoning when the
+camera position is known (`segment.py`); (2) the kinematic net on the part's initial and final
+placements; (3) the joint fit (`joint_fit.py`): both kinematic templates fitted to the part's two
+placements, starting from the network's estimate and from geometric guesses, the better one kept;
+(4) the geometric net on the part's initial placement (optionally refined by gradient descent on the
+Point2Mesh loss, `refine.py`); (5) everything in the world frame.
 """
 
 from __future__ import annotations
@@ -24,7 +27,8 @@ from torch import Tensor
 from agents.aotnet.data import KINEMATIC_NAMES, PRISMATIC
 from agents.aotnet.encoder import subsample
 from agents.aotnet.model import GeometricNet, KinematicNet, load_network
-from agents.aotnet.refine import refine, refine_joint
+from agents.aotnet.joint_fit import JointFit, fit_joint
+from agents.aotnet.refine import refine
 from agents.aotnet.segment import segment_moving
 
 WEIGHTS_DIR = Path(__file__).resolve().parent / "weights"
@@ -45,7 +49,8 @@ class KinematicAOT:
     template: str
     """`revolute` or `prismatic`."""
     confidence: float
-    """Softmax probability of `template`."""
+    """Network: softmax probability of `template`. Fit: the cost margin, other / (chosen + other)
+    (0.5 when both templates explain the motion equally, 1 when only the chosen one does)."""
     axis: Tensor
     """(3,) unit vector: rotation axis (revolute) or translation direction (prismatic), world frame."""
     pivot: Tensor | None
@@ -71,6 +76,7 @@ class GeometricAOT:
 @dataclass
 class Perception:
     kinematic: KinematicAOT
+    """The joint fit's estimate (the network's when `fit_steps=0`)."""
     geometric: GeometricAOT | None
     """None when no geometric network is loaded."""
     num_moving_points: int
@@ -84,6 +90,10 @@ class Perception:
     """(N,) bool: the initial-cloud points segmented as the moving part."""
     final_moving_mask: Tensor | None = None
     """(M,) bool: the final-cloud points segmented as the moving part."""
+    network_kinematic: KinematicAOT | None = None
+    """The kinematic net's own estimate (the start of the joint fit)."""
+    fit_cost_m: dict[str, float] = field(default_factory=dict)
+    """Each template's joint-fit cost (trimmed Chamfer, m); empty without the fit."""
 
 
 @dataclass
@@ -157,44 +167,84 @@ def _threads(n: int | None):
         torch.set_num_threads(before)
 
 
-def perceive(initial: Tensor, final: Tensor, model: AOTNetModels | None = None,
-             refine_steps: int = 0, threads: int | None = PERCEPTION_THREADS) -> Perception:
+def perceive(initial: Tensor, final: Tensor, model: AOTNetModels | None = None, eye: Tensor | None = None,
+             refine_steps: int = 0, fit_steps: int = 40, threads: int | None = PERCEPTION_THREADS) -> Perception:
     """AOT instances of the part that moves between `initial` (N, 3) and `final` (M, 3) (world frame).
 
+    eye (3,): the camera position (the env's `camera_eye`), for visibility-aware segmentation; without
+    it, surfaces the part hides or reveals are mistaken for the part. `fit_steps` > 0 runs the joint
+    fit (`joint_fit.py`) from the network's estimate; 0 keeps the network's estimate.
     Raises ValueError on an empty, NaN or misshapen cloud. With fewer than MIN_MOVING_POINTS moving
     points it still answers (on whatever it found, or the whole clouds if nothing moved), flagged
-    `low_confidence`. `refine_steps` > 0 turns on test-time refinement (`refine.py`): Chamfer on the
-    joint, Point2Mesh on the geometry. `threads`: torch threads while perceiving (None: leave as is).
+    `low_confidence`. `refine_steps` > 0 turns on test-time refinement of the geometric AOT
+    (`refine.py`). `threads`: torch threads while perceiving (None: leave as is).
     """
     with _threads(threads):
-        return _perceive(initial, final, model, refine_steps)
+        return _perceive(initial, final, model, eye, refine_steps, fit_steps)
 
 
-def _perceive(initial: Tensor, final: Tensor, model: AOTNetModels | None, refine_steps: int) -> Perception:
+def _fitted(net: KinematicAOT, part0: Tensor, part1: Tensor, initial: Tensor, steps: int
+            ) -> tuple[KinematicAOT, dict, JointFit]:
+    """The joint fit started from the network's estimate: (kinematic AOT, cost per template, the fit)."""
+    guess = (net.axis, net.pivot, net.range_estimate)
+    best, fits = fit_joint(part0, part1, initial, {net.template: guess}, steps)
+    other = fits["prismatic" if best.kind == "revolute" else "revolute"]
+    margin = other.cost / max(best.cost + other.cost, 1e-12)
+    kin = KinematicAOT(best.kind, margin, best.axis, best.pivot, best.amount)
+    return kin, {k: f.cost for k, f in fits.items()}, best
+
+
+def recover_initial_part(initial: Tensor, final: Tensor, mask0: Tensor, mask1: Tensor, changed0: Tensor,
+                         fit: JointFit, tolerance: float) -> Tensor:
+    """(N,) bool: the part's initial points, completed with the fitted joint.
+
+    Visibility reasoning leaves out the part's initial points that its own final placement hides
+    (a drawer's front, a door handle the opened door covers). Added back: initial points that the
+    part's final points (mask1), moved back by the joint, land on; and changed initial points that
+    the joint moves onto the final cloud. tolerance: m.
+    """
+    back = fit.move(final[mask1], -fit.amount)
+    landed = torch.cdist(initial, back).min(-1).values < tolerance
+    hidden = changed0 & ~mask0
+    if hidden.any():
+        moved = fit.move(initial[hidden])
+        onto = torch.zeros_like(hidden)
+        onto[hidden] = torch.cdist(moved, final).min(-1).values < tolerance
+        landed = landed | onto
+    return mask0 | landed
+
+
+def _perceive(initial: Tensor, final: Tensor, model: AOTNetModels | None, eye: Tensor | None, refine_steps: int,
+              fit_steps: int) -> Perception:
     start = time.perf_counter()
     initial, final = check_cloud(initial, "initial"), check_cloud(final, "final")
+    if eye is not None:
+        eye = torch.as_tensor(eye, dtype=torch.float32).reshape(3)
     model = model if model is not None else load_default_model()
-    seg = segment_moving(initial, final)
+    seg = segment_moving(initial, final, eye)
     reasons = []
-    part0, part1 = initial[seg.initial_mask], final[seg.final_mask]
+    mask0, mask1 = seg.initial_mask, seg.final_mask
     if seg.num_moving < MIN_MOVING_POINTS:
         reasons.append(f"only {seg.num_moving} moving points (< {MIN_MOVING_POINTS}): the part barely "
                        f"moved or is hidden from the camera")
-        if part0.shape[0] == 0 or part1.shape[0] == 0:
-            part0, part1 = initial, final
-    kin = _kinematics(model.kinematic, part0, part1)
-    if refine_steps > 0:
-        kin.axis, kin.pivot, kin.range_estimate = refine_joint(kin.template, kin.axis, kin.pivot, kin.range_estimate,
-                                                               part0, part1, steps=refine_steps)
+        if mask1.sum() == 0 or mask0.sum() + mask1.sum() < 8:  # nothing to fit: use the whole clouds
+            mask0, mask1 = torch.ones_like(mask0), torch.ones_like(mask1)
+    part0, part1 = initial[mask0], final[mask1]
+    net_kin = _kinematics(model.kinematic, part0 if len(part0) else part1, part1)
+    kin, costs = net_kin, {}
+    if fit_steps > 0:
+        kin, costs, fit = _fitted(net_kin, part0, part1, initial, fit_steps)
+        mask0 = recover_initial_part(initial, final, mask0, mask1, seg.changed_initial, fit, seg.radius)
+        part0 = initial[mask0]
     if kin.confidence < MIN_TYPE_CONFIDENCE:
-        reasons.append(f"joint type {kin.template} has probability {kin.confidence:.2f} < {MIN_TYPE_CONFIDENCE}")
+        reasons.append(f"joint type {kin.template} has confidence {kin.confidence:.2f} < {MIN_TYPE_CONFIDENCE}")
     geo = None
     if model.geometric is not None:
-        geo = _geometry(model.geometric, part0, refine_steps)
+        geo = _geometry(model.geometric, part0 if len(part0) else part1, refine_steps)
     else:
         reasons.append("no geometric network loaded (see agents/aotnet/weights/)")
     return Perception(kin, geo, seg.num_moving, bool(reasons), reasons, time.perf_counter() - start,
-                      seg.initial_mask, seg.final_mask)
+                      mask0, mask1, net_kin, costs)
 
 
 __all__ = ["perceive", "load_default_model", "Perception", "KinematicAOT", "GeometricAOT", "AOTNetModels",

@@ -2,7 +2,7 @@
 
 `aot_envs.env.AOT_PROVIDERS["aot"]` names `agents.aotnet.perception:perceive`; the env calls it once
 per reset, after rendering the goal clouds. It runs `agents.aotnet.perceive.perceive` on the env's
-`cloud_initial` / `cloud_final` with the shipped weights and encodes the result with
+`cloud_initial` / `cloud_final` and `camera_eye` with the shipped weights and encodes the result with
 `aot_envs.observations.encode_aot`. The full `Perception` record (confidences, `low_confidence`,
 latency) is left on the env as `env.aot_perception` for agents that want it.
 
@@ -42,7 +42,8 @@ def perceive(env) -> np.ndarray:
                          "the object; check the env's camera placement")
     initial = torch.as_tensor(np.asarray(base.cloud_initial), dtype=torch.float32)
     final = torch.as_tensor(np.asarray(base.cloud_final), dtype=torch.float32)
-    p = perceive_clouds(initial, final, load_default_model())
+    eye = torch.as_tensor(np.asarray(base.camera_eye), dtype=torch.float32)
+    p = perceive_clouds(initial, final, load_default_model(), eye=eye)
     base.aot_perception = p
     moving = initial[p.moving_mask] if p.moving_mask is not None and p.moving_mask.any() else initial
     return perception_to_vector(p, moving.mean(0).numpy())

@@ -2,20 +2,17 @@
 
 At reset, from the observation alone (no simulator state):
 
-1. **Perception** (`perceive.perceive`): the moving part is segmented from the two clouds, the
-   kinematic AOT and the geometric AOT of the part are estimated by the networks.
-2. **Joint fit** (`fit_joint`): both kinematic templates, revolute and prismatic, are fitted to the
-   part's two placements by `refine.fit_joint_motion` (directed Chamfer from the moved initial
-   points to the final points), starting from the network's estimate and from geometric guesses; the prismatic
-   model is kept unless the revolute one fits clearly better (`REVOLUTE_GAIN`), since a revolute
-   joint of large radius can mimic any small translation.
-3. **Grounding** (`choose_grasp`): the grasp candidates are the geometric AOT's closed-form grasps
+1. **Perception** (`perceive.perceive`): the moving part is segmented from the two clouds, with
+   the camera position for visibility reasoning; the kinematic AOT is the network's estimate refined
+   by the joint fit (`joint_fit.py`: revolute and prismatic fitted to the part's two placements, the
+   better kept); the geometric AOT of the part comes from the geometric network.
+2. **Grounding** (`choose_grasp`): the grasp candidates are the geometric AOT's closed-form grasps
    plus a grasp grounded on the segmented part's points (`agents.oracle.ground_grasp`, the same
    rule the oracle applies to ground truth). A candidate must lie on the observed part and approach
    from the front; among those the one farthest from a revolute axis wins (most leverage).
    The front is the horizontal direction from the part to the gripper's start pose: the suite
    starts the gripper in front of the target part, and the agent knows its own pose.
-4. **Interaction**: the shared `InteractionController`, which re-grounds the force direction every
+3. **Interaction**: the shared `InteractionController`, which re-grounds the force direction every
    step from the estimated axis and the gripper's position.
 """
 
@@ -27,41 +24,13 @@ import numpy as np
 import torch
 
 from agents.aotnet.perceive import Perception, load_default_model, perceive
-from agents.aotnet.refine import fit_joint_motion
 from agents.controller import InteractionController, KinematicModel
 from agents.oracle import GroundedGrasp, ground_grasp
 
-REVOLUTE_GAIN = 0.7
-"""The revolute fit is kept only if its Chamfer is below this fraction of the prismatic fit's."""
 MIN_TRAVEL = {"revolute": 0.2, "prismatic": 0.02}
 """Floor on the estimated travel (rad, m), so a badly estimated range still moves the part."""
 ON_PART_M = 0.02
 """A grasp must lie within this of an observed point of the moving part."""
-
-
-def fit_joint(p: Perception, part0: np.ndarray, part1: np.ndarray, steps: int = 60) -> tuple[KinematicModel, dict]:
-    """The kinematic model that best moves part0 (N, 3) onto part1 (M, 3); see the module docstring.
-
-    Returns the model (positive travel opens) and diagnostics: each template's Chamfer residual (m).
-    """
-    t0, t1 = torch.as_tensor(part0, dtype=torch.float32), torch.as_tensor(part1, dtype=torch.float32)
-    net = p.kinematic
-    fits, residual = {}, {}
-    for kind in ("revolute", "prismatic"):
-        same = net.template == kind
-        axis0 = net.axis if same else torch.as_tensor(part1.mean(0) - part0.mean(0) + 1e-6, dtype=torch.float32)
-        axis0 = axis0 / axis0.norm().clamp_min(1e-9)
-        pivot0 = net.pivot if (same and net.pivot is not None) else t0.mean(0)
-        amount0 = net.range_estimate if same else float(np.linalg.norm(part1.mean(0) - part0.mean(0)))
-        axis, pivot, amount, residual[kind] = fit_joint_motion(
-            kind, axis0, pivot0 if kind == "revolute" else None, amount0, t0, t1, steps=steps)
-        axis = axis.detach().numpy().astype(np.float64)
-        if amount < 0:  # positive motion must open
-            axis, amount = -axis, -amount
-        pivot = pivot.detach().numpy() if pivot is not None else part0.mean(0)
-        fits[kind] = KinematicModel(kind, axis, pivot, max(float(amount), MIN_TRAVEL[kind]))
-    kind = "revolute" if residual["revolute"] < REVOLUTE_GAIN * residual["prismatic"] else "prismatic"
-    return fits[kind], {"fit_residual_m": residual, "network_joint_type": net.template}
 
 
 def _front(tcp_position: np.ndarray, part_centre: np.ndarray) -> np.ndarray:
@@ -120,8 +89,8 @@ def choose_grasp(candidates: np.ndarray, fallback: GroundedGrasp, part: np.ndarr
 class AOTNetAgent:
     """The `aotnet` policy of the evaluator (the `Agent` protocol): `reset(obs, info)`, `act(obs, info)`."""
 
-    fit_steps: int = 60
-    """Adam steps of the joint fit (`refine.fit_joint_motion`)."""
+    fit_steps: int = 40
+    """Adam steps of the joint fit (`joint_fit.fit_joint`)."""
 
     def __post_init__(self):
         self.model = load_default_model()
@@ -131,13 +100,18 @@ class AOTNetAgent:
     def reset(self, obs: dict, info: dict, env=None) -> None:
         initial = np.asarray(obs["cloud_initial"], np.float64)
         final = np.asarray(obs["cloud_final"], np.float64)
-        t_initial, t_final = torch.as_tensor(initial, dtype=torch.float32), torch.as_tensor(final, dtype=torch.float32)
-        p = perceive(t_initial, t_final, self.model)
-        mask0, mask1 = p.moving_mask.numpy(), p.final_moving_mask.numpy()
-        if mask0.sum() < 4 or mask1.sum() < 4:  # nothing moved visibly: fall back to the whole clouds
-            mask0, mask1 = np.ones(len(initial), bool), np.ones(len(final), bool)
-        part0, part1, static = initial[mask0], final[mask1], initial[~mask0]
-        kin, fit = fit_joint(p, part0, part1, steps=self.fit_steps)
+        eye = obs.get("camera_eye")
+        p = perceive(torch.as_tensor(initial, dtype=torch.float32), torch.as_tensor(final, dtype=torch.float32),
+                     self.model, eye=None if eye is None else torch.as_tensor(eye, dtype=torch.float32),
+                     fit_steps=self.fit_steps)
+        mask0 = p.moving_mask.numpy()
+        if mask0.sum() < 4:  # nothing found: ground on the whole object
+            mask0 = np.ones(len(initial), bool)
+        part0, static = initial[mask0], initial[~mask0]
+        k = p.kinematic
+        kin = KinematicModel(k.template, k.axis.numpy().astype(np.float64),
+                             k.pivot.numpy().astype(np.float64) if k.pivot is not None else part0.mean(0),
+                             max(float(k.range_estimate), MIN_TRAVEL[k.template]))
         front = _front(obs["tcp_pose"][:3], part0.mean(0))
         grounded = ground_grasp(part0, kin, front, static if len(static) else None)
         grasp, source = choose_grasp(geometric_grasps(p), grounded, part0, kin, front)
@@ -149,6 +123,8 @@ class AOTNetAgent:
             "estimated_axis": kin.axis.tolist(),
             "estimated_pivot": kin.pivot.tolist(),
             "estimated_travel": kin.travel,
+            "network_joint_type": p.network_kinematic.template if p.network_kinematic else None,
+            "fit_cost_m": p.fit_cost_m,
             "geometric_template": p.geometric.template if p.geometric else None,
             "grasp_source": source,
             "grasp_position": grasp[:3, 3].tolist(),
@@ -156,7 +132,7 @@ class AOTNetAgent:
             "moving_points": p.num_moving_points,
             "low_confidence": p.low_confidence,
             "perception_s": round(p.latency_s, 3),
-        } | fit
+        }
 
     def act(self, obs: dict, info: dict | None = None) -> np.ndarray:
         if self.controller is None:

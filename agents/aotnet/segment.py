@@ -7,6 +7,15 @@ times the local point spacing, so the test needs no metric threshold and works a
 and camera distance.
 An isolated point whose neighbours mostly disagree with it is relabelled (a majority vote over its
 k nearest neighbours) to remove salt-and-pepper errors from noise.
+
+With the camera position (`eye`), two kinds of "changed" points that are not the part are dropped
+(`visibility`): an initial point that the final view cannot see because something now stands in front
+of it (a static surface the opened door hides), and a final point that lay behind the initial view's
+surface (the cabinet interior the door revealed). A point that moved is in the other view's free
+space: in front of its surface along the camera ray, or where it sees nothing.
+One exception remains ambiguous and stays excluded: a part that moves towards the camera hides its
+own initial placement (a drawer's front), so the joint fit matches the part's final points against
+the whole initial cloud (`joint_fit`).
 """
 
 from __future__ import annotations
@@ -25,6 +34,11 @@ class Segmentation:
     """(M,) bool: final-cloud points on the moving part."""
     radius: float
     """The median distance threshold used over the initial cloud, in metres (for diagnostics)."""
+    changed_initial: Tensor | None = None
+    """(N,) bool: initial points with no close final neighbour (the part, plus static surfaces the
+    final view hides); equals `initial_mask` without a camera position."""
+    changed_final: Tensor | None = None
+    """(M,) bool: the same for the final points (the part, plus revealed surfaces)."""
 
     @property
     def num_moving(self) -> int:
@@ -60,19 +74,64 @@ def _vote(mask: Tensor, knn_idx: Tensor) -> Tensor:
     return mask[knn_idx].float().mean(-1) > 0.5
 
 
-def segment_moving(initial: Tensor, final: Tensor, radius_factor: float = 3.0, vote_k: int = 9) -> Segmentation:
+def view_coordinates(points: Tensor, eye: Tensor, forward: Tensor) -> tuple[Tensor, Tensor]:
+    """Perspective coordinates of points (N, 3) seen from eye (3,) looking along unit forward (3,):
+    (rays (N, 2) on the image plane at unit depth, depth (N,) along forward)."""
+    helper = torch.tensor([0.0, 0.0, 1.0]) if abs(float(forward[2])) < 0.9 else torch.tensor([1.0, 0.0, 0.0])
+    right = torch.linalg.cross(forward, helper)
+    right = right / right.norm()
+    up = torch.linalg.cross(right, forward)
+    rel = points - eye
+    depth = rel @ forward
+    return torch.stack([rel @ right, rel @ up], -1) / depth[:, None].clamp_min(1e-6), depth
+
+
+def visibility(points: Tensor, other: Tensor, eye: Tensor, tolerance: Tensor, k: int = 4,
+               ray_factor: float = 2.0) -> Tensor:
+    """Where each of points (N, 3) lies relative to the surface that cloud other (M, 3) shows along
+    the same camera ray from eye (3,): (N,) int, +1 in front of it (or other sees nothing there),
+    -1 behind it (hidden in other's view), 0 on it (within tolerance (N,) m).
+
+    Rays are matched within `ray_factor` times the median angular spacing of other's points (their
+    k-th nearest ray), so the test adapts to the cloud's resolution.
+    """
+    forward = torch.cat([points, other]).mean(0) - eye
+    forward = forward / forward.norm().clamp_min(1e-9)
+    ray_p, depth_p = view_coordinates(points, eye, forward)
+    ray_o, depth_o = view_coordinates(other, eye, forward)
+    spacing = torch.cdist(ray_o, ray_o).topk(min(k + 1, len(other)), largest=False).values[:, -1].median()
+    surface = []
+    for rays in ray_p.split(4096):  # the nearest surface of other along each ray: (chunk,)
+        near = torch.cdist(rays, ray_o) < ray_factor * spacing
+        surface.append(torch.where(near, depth_o[None], torch.tensor(float("inf"))).min(-1).values)
+    surface = torch.cat(surface)
+    out = torch.zeros(len(points), dtype=torch.int64)
+    out[depth_p < surface - tolerance] = 1
+    out[depth_p > surface + tolerance] = -1
+    return out
+
+
+def segment_moving(initial: Tensor, final: Tensor, eye: Tensor | None = None, radius_factor: float = 3.0,
+                   vote_k: int = 9) -> Segmentation:
     """initial (N, 3), final (M, 3) world-frame clouds -> moving-part masks of both.
 
-    A point is "moved" when its nearest neighbour in the other cloud is farther than `radius_factor`
-    times its own local spacing (`local_spacing`); the masks are then smoothed by a majority vote
-    over each point's `vote_k` nearest neighbours.
+    A point is "changed" when its nearest neighbour in the other cloud is farther than `radius_factor`
+    times its own local spacing (`local_spacing`). Without eye, changed points are the part; with the
+    camera position eye (3,), only changed points in the other view's free space are (`visibility`,
+    with the same distance as the depth tolerance). The masks are smoothed by a majority vote over
+    each point's `vote_k` nearest neighbours.
     """
     if initial.shape[0] < 2 or final.shape[0] < 2:
         raise ValueError("segment_moving needs at least 2 points in each cloud")
     k = max(vote_k, 5)
     (d0, i0), (d1, i1) = _self_knn(initial, k), _self_knn(final, k)
     near01, near10 = _cross_nearest(initial, final)
-    moved0 = near01 > radius_factor * local_spacing(d0)
-    moved1 = near10 > radius_factor * local_spacing(d1)
-    return Segmentation(_vote(moved0, i0[:, :vote_k]), _vote(moved1, i1[:, :vote_k]),
-                        float(radius_factor * local_spacing(d0).median()))
+    tol0, tol1 = radius_factor * local_spacing(d0), radius_factor * local_spacing(d1)
+    changed0, changed1 = _vote(near01 > tol0, i0[:, :vote_k]), _vote(near10 > tol1, i1[:, :vote_k])
+    moved0, moved1 = near01 > tol0, near10 > tol1
+    if eye is not None:
+        eye = torch.as_tensor(eye, dtype=initial.dtype)
+        moved0 = moved0 & (visibility(initial, final, eye, tol0) >= 0)
+        moved1 = moved1 & (visibility(final, initial, eye, tol1) >= 0)
+    return Segmentation(_vote(moved0, i0[:, :vote_k]), _vote(moved1, i1[:, :vote_k]), float(tol0.median()),
+                        changed0, changed1)

@@ -1,0 +1,156 @@
+"""Visibility-aware segmentation and the joint fit, on a rendered cabinet whose door or drawer opens.
+
+The scene is a box open at the front, seen from an elevated camera in front of it, with a door
+hinged at its left edge (it swings 100 degrees towards the camera) or a drawer (pulled 30 cm out).
+A small z-buffer keeps only the points the camera sees, as a depth camera would.
+"""
+
+import math
+from functools import lru_cache
+
+import numpy as np
+import pytest
+import torch
+
+from agents.aotnet.joint_fit import JointFit, fit_joint, trimmed_chamfer
+from agents.aotnet.segment import segment_moving
+
+EYE = np.array([-1.3, 0.5, 1.1])
+HINGE = np.array([0.0, -0.3, 0.0])  # the door's hinge line: through here, along +z
+DENSITY = 3  # surface samples per z-buffer bin: enough that nothing shows through a plate
+
+
+def _plane(rng, origin, u, v, n):
+    """DENSITY x n points uniformly on the parallelogram origin + [0,1] u + [0,1] v."""
+    a, b = rng.random((2, DENSITY * n, 1))
+    return origin + a * u + b * v
+
+
+def _cabinet(rng):
+    """The static body: top, back, floor and side walls of a 0.4 x 0.6 x 0.6 m box open at x = 0."""
+    x, y, z = np.eye(3)
+    return np.concatenate([
+        _plane(rng, np.array([0, -0.3, 0.6]), 0.4 * x, 0.6 * y, 3000),  # top
+        _plane(rng, np.array([0.38, -0.3, 0]), 0.6 * y, 0.6 * z, 3000),  # inside back wall
+        _plane(rng, np.array([0, -0.3, 0.02]), 0.38 * x, 0.6 * y, 2000),  # inside floor
+        _plane(rng, np.array([0, -0.28, 0]), 0.38 * x, 0.6 * z, 2000),  # inside left wall
+        _plane(rng, np.array([0, 0.28, 0]), 0.38 * x, 0.6 * z, 2000),  # inside right wall
+        _plane(rng, np.array([0, 0.3, 0]), 0.4 * x, 0.6 * z, 2000),  # outside right wall
+    ])
+
+
+def _door(rng, angle):
+    """A 2 cm slab covering the front, rotated by angle about the hinge line (+z)."""
+    x, y, z = np.eye(3)
+    pts = np.concatenate([_plane(rng, np.array([-0.02, -0.3, 0]), 0.6 * y, 0.6 * z, 4000),
+                          _plane(rng, np.array([0.0, -0.3, 0]), 0.6 * y, 0.6 * z, 4000),
+                          _plane(rng, np.array([-0.02, 0.3, 0]), 0.02 * x, 0.6 * z, 400)])
+    c, s = math.cos(angle), math.sin(angle)
+    r = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
+    return (pts - HINGE) @ r.T + HINGE
+
+
+def _drawer(rng, out):
+    """A drawer (front plate and sides) filling the box, pulled out by `out` m along -x."""
+    x, y, z = np.eye(3)
+    pts = np.concatenate([_plane(rng, np.array([-0.02, -0.28, 0.02]), 0.56 * y, 0.56 * z, 4000),  # front
+                          _plane(rng, np.array([0.0, -0.27, 0.05]), 0.35 * x, 0.54 * y, 2000),  # bottom
+                          _plane(rng, np.array([0.0, -0.27, 0.05]), 0.35 * x, 0.5 * z, 1500),  # left side
+                          _plane(rng, np.array([0.0, 0.27, 0.05]), 0.35 * x, 0.5 * z, 1500)])  # right side
+    return pts - out * x
+
+
+def _render(parts, rng, n=2048, bins=60):
+    """The points of the scene (list of (K, 3)) the camera at EYE sees, resampled to n: (cloud (n, 3),
+    is part index (n,)). Per angular bin, the nearest point and those within 1 cm behind it survive."""
+    pts = np.concatenate(parts)
+    label = np.concatenate([np.full(len(p), i) for i, p in enumerate(parts)])
+    rel = pts - EYE
+    depth = np.linalg.norm(rel, axis=1)
+    d = rel / depth[:, None]
+    az, el = np.arctan2(d[:, 1], d[:, 0]), np.arcsin(d[:, 2])
+    key = (np.digitize(az, np.linspace(az.min(), az.max(), bins)) * (bins + 2)
+           + np.digitize(el, np.linspace(el.min(), el.max(), bins)))
+    nearest = {}
+    for k, z in zip(key, depth):
+        nearest[k] = min(nearest.get(k, np.inf), z)
+    keep = depth <= np.array([nearest[k] for k in key]) + 0.01
+    idx = rng.choice(np.flatnonzero(keep), n, replace=True)
+    return torch.as_tensor(pts[idx], dtype=torch.float32), label[idx]
+
+
+@lru_cache(maxsize=None)  # each scene renders once per session
+def _scene(kind, seed=0):
+    rng = np.random.default_rng(seed)
+    body = _cabinet(rng)
+    if kind == "door":
+        before, after = _door(rng, 0.0), _door(rng, 1.75)
+    else:
+        before, after = _drawer(rng, 0.0), _drawer(rng, 0.3)
+    c0, l0 = _render([body, before], rng)
+    c1, l1 = _render([body, after], rng)
+    return c0, c1, torch.as_tensor(l0 == 1), torch.as_tensor(l1 == 1)
+
+
+def _precision(mask, truth):
+    return float((mask & truth).sum() / mask.sum().clamp(min=1))
+
+
+def test_with_the_camera_position_revealed_and_hidden_static_surfaces_are_not_the_part():
+    c0, c1, part0, part1 = _scene("door")
+    eye = torch.as_tensor(EYE, dtype=torch.float32)
+    blind, seeing = segment_moving(c0, c1), segment_moving(c0, c1, eye)
+    # Without the camera the revealed cabinet interior looks like the door's final placement.
+    assert _precision(blind.final_mask, part1) < 0.7
+    assert _precision(seeing.final_mask, part1) > 0.95
+    assert _precision(seeing.initial_mask, part0) > 0.95
+    assert seeing.final_mask.sum() > 0.5 * part1.sum()  # and most of the door is still found
+    assert (seeing.changed_final | seeing.final_mask).equal(seeing.changed_final)
+
+
+def _line_distance(p, origin, axis):
+    d = p - origin
+    return float(np.linalg.norm(d - (d @ axis) * axis))
+
+
+def test_the_door_fit_finds_the_hinge_not_the_symmetric_flip():
+    c0, c1, _, _ = _scene("door")
+    seg = segment_moving(c0, c1, torch.as_tensor(EYE, dtype=torch.float32))
+    best, fits = fit_joint(c0[seg.initial_mask], c1[seg.final_mask], c0)
+    assert best.kind == "revolute", fits
+    assert abs(float(best.axis[2])) > math.cos(math.radians(15))  # the evaluator's axis tolerance
+    # Within the evaluator's 10 cm (the flip's axis would be ~0.4 m off); the camera sees the door's
+    # inner face once open, 2 cm behind the outer one it saw closed, which biases the pivot a little.
+    assert _line_distance(best.pivot.numpy(), HINGE, np.array([0.0, 0.0, 1.0])) < 0.1
+    assert best.amount == pytest.approx(1.75, abs=0.25)
+    # Positive motion opens: the free edge of the door comes towards the camera (-x).
+    edge = torch.tensor([[-0.02, 0.3, 0.3]])
+    assert float(best.move(edge)[0, 0]) < -0.3
+
+
+def test_a_drawer_that_hides_its_own_front_is_fitted_backwards_as_a_slide():
+    c0, c1, _, _ = _scene("drawer")
+    seg = segment_moving(c0, c1, torch.as_tensor(EYE, dtype=torch.float32))
+    best, fits = fit_joint(c0[seg.initial_mask], c1[seg.final_mask], c0)
+    assert best.kind == "prismatic", fits
+    assert float(best.axis[0]) < -math.cos(math.radians(15))
+    assert best.amount == pytest.approx(0.3, rel=0.25)
+
+
+def test_joint_fit_moves_are_invertible_and_reject_an_empty_final_part():
+    fit = JointFit("revolute", torch.tensor([0.0, 0.0, 1.0]), torch.tensor([0.1, 0.2, 0.0]), 1.2, 0.0, False)
+    x = torch.randn(20, 3, generator=torch.Generator().manual_seed(0))
+    assert torch.allclose(fit.move(fit.move(x), -fit.amount), x, atol=1e-5)
+    with pytest.raises(ValueError, match="final points"):
+        fit_joint(x, x[:0], x)
+
+
+def test_trimmed_chamfer_gradient_matches_finite_differences():
+    g = torch.Generator().manual_seed(1)
+    a = torch.randn(2, 30, 3, generator=g, dtype=torch.float64, requires_grad=True)
+    b = torch.randn(40, 3, generator=g, dtype=torch.float64)
+    # The nearest neighbours and the trimmed set are locally constant, so the loss is smooth there.
+    assert torch.autograd.gradcheck(lambda x: trimmed_chamfer(x, b, 0.3), (a,), eps=1e-7, atol=1e-5)
+    loss = trimmed_chamfer(a, b, 0.3).sum()
+    loss.backward()
+    assert a.grad.abs().sum() > 0

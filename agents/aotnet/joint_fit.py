@@ -10,10 +10,12 @@ distances. The objective is a trimmed directed Chamfer distance (`trimmed_chamfe
   moved back, to the whole initial cloud (where its front still is), ignoring the half that lands
   hidden inside the object (`HIDDEN_TRIM`).
 
-Two priors choose:
-- attachment (`ATTACH_WEIGHT`) ranks the revolute starts: a part turns about an axis that touches it
-  (a hinge edge, a knob's centre, a handle's ends). Without it a flat part is ambiguous: rotating a
-  door the other way by (angle - pi) about an axis off the door lands its face on the same plane.
+Priors choose:
+- attachment (`ATTACH_WEIGHT`) and minimal motion (`ANGLE_WEIGHT`) rank the revolute starts: a part
+  turns about an axis that touches it (a hinge edge, a knob's centre, a handle's ends), by no more
+  than it must. Without them a flat part is ambiguous: rotating a door the other way by
+  (angle - pi) about an axis off the door lands its face on the same plane, and so do half-turns
+  about axes through the door.
 - Occam (`fit_joint`): the templates compare by cost, and prismatic wins ties, since a revolute
   joint of large radius can mimic a translation but not the reverse.
 """
@@ -36,6 +38,10 @@ MIN_INITIAL_FRACTION, MIN_INITIAL_POINTS = 0.3, 20
 """The forward fit needs this many initial part points, absolute and relative to the final ones."""
 ATTACH_WEIGHT = 0.1
 """Weight of the revolute axis' distance to the part (in units of the part's RMS radius) in the choice."""
+ANGLE_WEIGHT = 0.02
+"""Weight of the rotation angle (rad, against costs in part radii) in the same choice: the smaller
+motion wins among equally good fits, since the other symmetric flips of a flat part (about its
+normal or its in-plane axis across the hinge) compose with the true opening into half-turns."""
 REVOLUTE_ANGLES = (0.3, 0.6, 1.2, 1.8)
 """Start angles (rad) of the revolute fit. Larger starts find the flat parts' symmetric flips (a
 rotation by about pi through the part that lands a door on its own final plane); larger true angles
@@ -154,7 +160,8 @@ def fit_motion(kind: str, source: Tensor, target: Tensor, trim: float,
         score = cost
         if kind == "revolute":
             axes = vector / vector.norm(dim=-1, keepdim=True).clamp_min(1e-9)
-            score = cost + ATTACH_WEIGHT * axis_distance(torch.cat([source, target]), pivot, axes)
+            score = (cost + ATTACH_WEIGHT * axis_distance(torch.cat([source, target]), pivot, axes)
+                     + ANGLE_WEIGHT * vector.norm(dim=-1))
     return vector, pivot, cost, score
 
 

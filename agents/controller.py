@@ -14,11 +14,14 @@ It never reads simulator state. Its stages:
 2. `approach`: move onto the grasp;
 3. `close`: close the fingers for `close_steps`;
 4. `open`: move along the force direction. The part's travel is estimated from the TCP (the angle
-   about the axis, or the distance along the direction), and the next target is the grasp pose
+   about the axis, or the distance along the direction; for a grasp within `orientation_radius` of
+   a revolute axis, the TCP's own turn about it), and the next target is the grasp pose
    carried `step` further along the joint, so a revolute part is followed on its arc ("re-grounding"
    the force direction every step);
 5. slips (no finger contact, or the fingers closed on nothing, for `slip_steps` steps) send it back
    to `pregrasp` with the grasp carried to where the part was last held (at most `max_regrasps`);
+   if that regrasp closes on nothing, the part fell or sprang back when let go, and the next one
+   goes to the initial grasp;
 6. `done` once the estimated travel reaches `goal_fraction` of the joint's travel: it holds still.
 
 `mode="press"` is for buttons with a few millimetres of travel: fingers closed, the TCP pushes
@@ -92,6 +95,11 @@ class KinematicModel:
             return 0.0
         return float(np.arctan2(np.cross(a, b) @ self.axis, a @ b))
 
+    def rotation_travel(self, start: np.ndarray, rot: np.ndarray) -> float:
+        """How far a revolute part has turned if a frame rigidly attached to it went from rotation
+        `start` (3, 3) to `rot` (3, 3): the turn about the axis, rad."""
+        return float(rotation_log(rot @ start.T) @ self.axis)
+
     def force_direction(self, point: np.ndarray) -> np.ndarray:
         """(3,) unit direction a point of the part moves in when the joint opens."""
         if self.joint_type == "prismatic":
@@ -156,12 +164,16 @@ class ControllerConfig:
     close_steps: int = 8
     step: float = 0.08
     """Lead of the opening target along the joint, m of arc (converted to rad for revolute joints)."""
-    goal_fraction: float = 0.92
-    """Stop when the estimated travel reaches this fraction of the joint's travel."""
+    goal_fraction: float = 1.1
+    """Stop when the estimated travel reaches this fraction of the joint's travel. Past 1: the estimate
+    from the TCP runs ahead of the part when the grip twists or slides, and the joint's limit stops
+    the part anyway."""
     slip_steps: int = 4
     empty_grip_width: float = 0.004
     """Fingers closer than this (m) hold nothing."""
     max_regrasps: int = 3
+    orientation_radius: float = 0.04
+    """A revolute grasp nearer the axis than this (m) measures travel from the TCP's turn, not its arc."""
     press_depth_factor: float = 2.0
     """A press pushes this many times the travel past the grasp point."""
 
@@ -187,6 +199,7 @@ class InteractionController:
         self.regrasps = 0
         self._grasp0 = self.grasp.copy()
         self._held_at = None  # TCP position when the part was grasped
+        self._held_rot = np.eye(3)  # and its rotation
         self._travel_at_grasp = 0.0
         self._travel = 0.0
         self._slip = 0
@@ -238,6 +251,9 @@ class InteractionController:
         out[:3, 3] += along_approach * pose[:3, 2]
         return out
 
+    def _closed_on_nothing(self, obs: dict) -> bool:
+        return float(np.asarray(obs["gripper_opening"]).reshape(-1)[0]) <= self.config.empty_grip_width
+
     def _holding(self, obs: dict) -> bool:
         contact = np.asarray(obs["finger_contact"]).reshape(-1)
         width = float(np.asarray(obs["gripper_opening"]).reshape(-1)[0])
@@ -272,14 +288,23 @@ class InteractionController:
             if self._reached(tcp, target, tol=cfg.position_tolerance / 2) or self.stage_steps > cfg.max_move_steps // 2:
                 self._set_stage("close" if self.mode == "grasp" else "open")
                 if self.mode == "hook":
-                    self._held_at = tcp[:3, 3].copy()
+                    self._held_at, self._held_rot = tcp[:3, 3].copy(), tcp[:3, :3].copy()
                     self._travel_at_grasp = self._travel
             return self._move_to(tcp, target, open_gripper)
 
         if self.stage == "close":
+            if self.stage_steps >= cfg.close_steps and self._closed_on_nothing(obs) and self._travel > 0 \
+                    and self.regrasps < cfg.max_regrasps:
+                # A regrasp where the part was last held found nothing: it fell or sprang back
+                # when let go. Grasp it where it started.
+                self.regrasps += 1
+                self._travel = self._travel_at_grasp = self._last_travel_held = 0.0
+                self.grasp = self._grasp0.copy()
+                self._set_stage("pregrasp")
+                return self._move_to(tcp, self._offset(tcp, -cfg.pregrasp_distance), 1.0)
             if self.stage_steps >= cfg.close_steps:
                 self._set_stage("open")
-                self._held_at = tcp[:3, 3].copy()
+                self._held_at, self._held_rot = tcp[:3, 3].copy(), tcp[:3, :3].copy()
                 self._travel_at_grasp = self._travel
                 self._slip = 0
             return self._move_to(tcp, self._offset(self.grasp, cfg.approach_overshoot), -1.0)
@@ -301,7 +326,7 @@ class InteractionController:
                 self._set_stage("done")
             return self._move_to(tcp, target, -1.0)
 
-        self._travel = self._travel_at_grasp + kin.travel_of(self._held_at, tcp[:3, 3])
+        self._travel = self._travel_at_grasp + self._travel_since_grasp(tcp)
         if self._travel >= self._goal():
             self._set_stage("done")
             return self._move_to(tcp, tcp, -1.0)
@@ -324,6 +349,17 @@ class InteractionController:
         if self._holding(obs):
             self._last_travel_held = self._travel
         return self._move_to(tcp, target, -1.0)
+
+    def _travel_since_grasp(self, tcp: np.ndarray) -> float:
+        """Joint travel since the grasp, from the TCP: its angle about the axis (or its distance along
+        it), or for a grasp near a revolute axis (`orientation_radius`), where the TCP barely moves,
+        its turn about the axis."""
+        kin = self.kinematics
+        if kin.joint_type == "revolute":
+            radius = np.linalg.norm(np.cross(kin.axis, self._held_at - kin.pivot))
+            if radius < self.config.orientation_radius:
+                return kin.rotation_travel(self._held_rot, tcp[:3, :3])
+        return kin.travel_of(self._held_at, tcp[:3, 3])
 
     def _last_held_travel(self) -> float:
         return float(getattr(self, "_last_travel_held", self._travel_at_grasp))

@@ -2,14 +2,17 @@
 
 1. **Kinematic AOT** from the URDF joint as loaded (`AOTEnv.joint_spec_world`): revolute (axis,
    pivot) or prismatic (direction), with its travel.
-2. **Geometric AOT** of the grasped part: the part's surface (points sampled on its visual mesh) is
-   searched for what protrudes along the opening direction (a handle, a knob, a lid's rim); a
-   template of `aot_core` is fitted to that region with the Point2Mesh loss, starting from its
-   bounding box (`fit_geometric_aot`). Its vector is what `obs_mode="aot_gt"` returns.
-3. **Grounding**: the grasp pose comes from the protrusion (a pinch across its short side, approached
-   against the opening direction); where nothing protrudes it is an edge grasp on the part's
-   free edge (the edge farthest from a revolute axis); buttons (travel under `PRESS_TRAVEL_M`) are
-   pressed.
+2. **Geometric AOT** of the grasped part: a template of `aot_core` is fitted with the Point2Mesh
+   loss to the region the grasp closes on (a handle, a knob, a lid's rim; see 3; points sampled on
+   the part's visual mesh), starting from its bounding box (`fit_geometric_aot`). Its vector is what
+   `obs_mode="aot_gt"` returns.
+3. **Grounding** (`ground_grasp`, shared with AOTNet's policy): candidate pinches of the part's
+   handle (the visuals PartNet-Mobility labels `handle`, when the part has any; else what protrudes
+   along the opening direction, the front or the axis), of the whole part where it fits between the
+   fingers (switches, levers), and of its free edge. The first that the open gripper reaches without
+   sweeping through the object or the ground (`gripper_collisions`, a box model of the Panda hand)
+   wins. Levers are pinched near their far end, thin grips at half their thickness; buttons (travel
+   under `PRESS_TRAVEL_M`) are pressed.
 4. It calls `agents.controller.InteractionController`.
 
 The oracle reads privileged state (the part's mesh and joint); the controller it calls does not.
@@ -21,7 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from agents.controller import InteractionController, KinematicModel
+from agents.controller import ControllerConfig, InteractionController, KinematicModel
 
 PRESS_TRAVEL_M = 0.015
 """Prismatic parts that travel less than this are pressed, not pulled."""
@@ -29,13 +32,15 @@ PROTRUSION_DEPTH_M = 0.012
 """Points within this of the part's most protruding point (along the opening direction) form the protrusion."""
 HANDLE_MAX_FRACTION = 0.6
 """A protrusion narrower than this fraction of the part (in its wider in-plane extent) is a handle."""
-APPROACH_CLEARANCE_M = 0.03
-"""Radius about the approach line that must be free of the part in front of the handle."""
 MAX_PINCH_WIDTH_M = 0.06
 """The Panda's fingers open 8 cm; a handle must be narrower than this across its short side."""
 PART_SAMPLES = 16384
-FINGER_DEPTH_M = 0.015
-"""The TCP sits this far below the protrusion's outer surface, so the finger pads wrap it."""
+FINGER_DEPTH_M = 0.021
+"""The TCP sits at most this far below the grip's outer surface, so the finger pads wrap it; a thinner
+grip (a lever's arm) is pinched at half its thickness, where the pads (the last 2.5 cm of the fingers) meet it."""
+MIN_FINGER_DEPTH_M = 0.006
+GRIP_GAP_M = 0.005
+"""Along the approach, a gap this wide in the points under the pinch ends the grip (free space behind a bar)."""
 
 
 @dataclass
@@ -65,6 +70,27 @@ def part_points_world(env, n: int = PART_SAMPLES) -> np.ndarray:
     import trimesh
 
     mesh = env.part_mesh(visual=True)
+    pts, _ = trimesh.sample.sample_surface(mesh, n, seed=0)
+    m = env.target_link.pose.to_transformation_matrix()[0].cpu().numpy().astype(np.float64)
+    return np.asarray(pts, np.float64) @ m[:3, :3].T + m[:3, 3]
+
+
+HANDLE_VISUAL_PREFIX = "handle"
+"""PartNet-Mobility (and the procedural set) name a link's visuals `<part>-<index>`; a handle's part is `handle`."""
+
+
+def handle_points_world(env, n: int = PART_SAMPLES // 4) -> np.ndarray | None:
+    """(n, 3) points on the moving part's visuals labelled as its handle, world, current state; None
+    if the part has no handle visual (many real objects name none)."""
+    import sapien
+    import trimesh
+    from mani_skill.utils.geometry.trimesh_utils import get_render_shape_meshes, merge_meshes
+
+    comp = env.target_link._objs[0].entity.find_component_by_type(sapien.render.RenderBodyComponent)
+    shapes = [s for s in comp.render_shapes if s.name.split("-")[0] == HANDLE_VISUAL_PREFIX] if comp else []
+    mesh = merge_meshes([m for s in shapes for m in get_render_shape_meshes(s)]) if shapes else None
+    if mesh is None or mesh.area <= 0:
+        return None
     pts, _ = trimesh.sample.sample_surface(mesh, n, seed=0)
     m = env.target_link.pose.to_transformation_matrix()[0].cpu().numpy().astype(np.float64)
     return np.asarray(pts, np.float64) @ m[:3, :3].T + m[:3, 3]
@@ -114,52 +140,249 @@ def _in_plane_axes(points: np.ndarray, normal: np.ndarray) -> tuple[np.ndarray, 
     return long_axis, short_axis, ext
 
 
+# --------------------------------------------------------------------------------------------- #
+# The gripper's free space: a candidate grasp counts only if the open gripper can reach it
+# --------------------------------------------------------------------------------------------- #
+HAND_BOX_M = (np.array([-0.032, -0.104, -0.129]), np.array([0.032, 0.104, -0.037]))
+"""The Panda hand in the TCP frame (x = y cross z, y = closing, z = approach), from ManiSkill's
+collision mesh of `floating_panda_gripper`: (low (3,), high (3,))."""
+FINGER_BOX_M = (np.array([-0.011, 0.040, -0.045]), np.array([0.011, 0.066, 0.0]))
+"""The +y finger, fully open (the -y finger is its mirror). Its last 9 mm past the TCP are left out,
+so touching the panel behind a shallow handle is not a collision."""
+GROUND_Z_M = 0.0
+"""Objects stand on the ground plane z = 0 (`aot_envs`); the hand must stay above it."""
+GROUND_CLEARANCE_M = 0.005
+COLLISION_TOLERANCE = 3
+"""Sampled surface points the swept gripper may touch (sampling noise on a grazed edge)."""
+
+
+def _gripper_boxes(closed: bool = False) -> list[tuple[np.ndarray, np.ndarray]]:
+    lo, hi = FINGER_BOX_M
+    if closed:  # the fingers' inner faces meet at y = 0
+        shift = np.array([0.0, lo[1], 0.0])
+        lo, hi = lo - shift, hi - shift
+    mirror = np.array([1.0, -1.0, 1.0])
+    other = (np.minimum(lo * mirror, hi * mirror), np.maximum(lo * mirror, hi * mirror))
+    return [HAND_BOX_M, FINGER_BOX_M, other]
+
+
+def gripper_collisions(grasp: np.ndarray, points: np.ndarray, sweep: float, closed: bool = False) -> int:
+    """How many of `points` (K, 3) the gripper (open, or `closed` for a hook) passes through on its way
+    from `sweep` m behind the grasp (4, 4) to the grasp, along its approach; a gripper that would go
+    below the ground counts as colliding with every point (returns K + 1)."""
+    rot, origin = grasp[:3, :3], grasp[:3, 3]
+    local = (points - origin) @ rot if len(points) else np.zeros((0, 3))
+    hits = 0
+    for lo, hi in _gripper_boxes(closed):
+        lo_swept = lo - np.array([0.0, 0.0, sweep])
+        hits += int(np.all((local >= lo_swept) & (local <= hi), axis=1).sum())
+        corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo_swept[2], hi[2])])
+        if (corners @ rot.T + origin)[:, 2].min() < GROUND_Z_M + GROUND_CLEARANCE_M:
+            return len(points) + 1
+    return hits
+
+
 FRONT_ALIGNMENT = 0.7
 """If the opening direction at the part's centre is within acos(this) of the part's front, protrusions
-are sought along the opening direction (doors, drawers); otherwise along the front (levers, toggles, lids)."""
+are sought along the opening direction first (doors, drawers); otherwise along the front first
+(levers, toggles, lids)."""
+FACE_SNAP_COS = 0.85
+"""An outward direction within acos(this) of a thin part's face normal is snapped onto that normal,
+so a protrusion is measured from the face (a door's opening direction leans off its face when the
+hinge is behind the panel)."""
+THIN_RATIO = 0.5
+"""A part is a panel when its thinnest principal extent is under this fraction of the next one."""
 
 
-def _handle_along(points: np.ndarray, kin: KinematicModel, outward: np.ndarray,
-                  obstacles: np.ndarray | None = None) -> GroundedGrasp | None:
-    """A pinch on what protrudes most along `outward`, if it is a handle: narrower than the part
-    (`HANDLE_MAX_FRACTION`) and than the fingers can span (`MAX_PINCH_WIDTH_M`). For revolute parts
-    the part's outer rim (most leverage, where handles sit) is searched after the whole part."""
-    regions = [points]
+def _outward_directions(points: np.ndarray, kin: KinematicModel, force: np.ndarray,
+                        front: np.ndarray | None) -> list[np.ndarray]:
+    """Unit directions to seek protrusions along (the approach comes against them), in preference
+    order: the opening direction and the front (see `FRONT_ALIGNMENT`), then for revolute parts the
+    axis from the side facing up or the front (levers and knobs are pinched from along their axis)."""
+    directions = [force]
+    if front is not None and force @ front < FRONT_ALIGNMENT:
+        front = np.asarray(front, np.float64)
+        directions = [force, front] if kin.joint_type == "prismatic" else [front, force]
     if kin.joint_type == "revolute":
-        r = np.linalg.norm(np.cross(kin.axis, points - kin.pivot), axis=1)
-        regions.append(points[r >= np.quantile(r, 0.75)])
+        side = np.array([0.0, 0.0, 1.0]) if abs(kin.axis[2]) > 0.5 else (front if front is not None else force)
+        directions.append(kin.axis if kin.axis @ side >= 0 else -kin.axis)
+    _, rot, ext = _pca_frame(points)
+    normal = rot[:, 0]
+    if ext[0] < THIN_RATIO * ext[1]:
+        directions = [np.sign(d @ normal) * normal if abs(d @ normal) > FACE_SNAP_COS else d for d in directions]
+    return directions
+
+
+RIM_QUANTILE = 0.75
+"""A revolute part's rim: its points farther from the axis than this quantile of their distances."""
+
+
+def _with_rim(points: np.ndarray, kin: KinematicModel) -> list[np.ndarray]:
+    """The points, then for a revolute part their outer rim (most leverage, where handles sit)."""
+    if kin.joint_type != "revolute":
+        return [points]
+    r = np.linalg.norm(np.cross(kin.axis, points - kin.pivot), axis=1)
+    return [points, points[r >= np.quantile(r, RIM_QUANTILE)]]
+
+
+def _protrusions(points: np.ndarray, kin: KinematicModel, outward: np.ndarray) -> list[np.ndarray]:
+    """What stands out most along `outward` (points within `PROTRUSION_DEPTH_M` of the top) where it is
+    narrower than the part (`HANDLE_MAX_FRACTION`): a handle, knob or rim, on the whole part and on
+    its rim (`_with_rim`)."""
     _, _, part_ext = _in_plane_axes(points, outward)
-    blockers = points if obstacles is None else np.concatenate([points, obstacles])
-    h_all = blockers @ outward
-    for region in regions:
+    found = []
+    for region in _with_rim(points, kin):
         h = region @ outward
         top = region[h >= h.max() - PROTRUSION_DEPTH_M]
         if len(top) < 4:
             continue
-        _, short_axis, top_ext = _in_plane_axes(top, outward)
-        narrow = top_ext[0] < HANDLE_MAX_FRACTION * part_ext.max() or top_ext[1] < HANDLE_MAX_FRACTION * part_ext.min()
-        center = top.mean(0)
-        # The fingers come in along -outward: nothing of the part may stand in front of the handle.
-        off_line = blockers - center - np.outer(h_all - center @ outward, outward)
-        near = np.linalg.norm(off_line, axis=1) < APPROACH_CLEARANCE_M
-        clear = not near.any() or h_all[near].max() <= center @ outward + PROTRUSION_DEPTH_M
-        if narrow and top_ext[1] < MAX_PINCH_WIDTH_M and clear:
+        _, _, top_ext = _in_plane_axes(top, outward)
+        if top_ext[0] < HANDLE_MAX_FRACTION * part_ext.max() or top_ext[1] < HANDLE_MAX_FRACTION * part_ext.min():
+            found.append(top)
+    return found
+
+
+GRIP_END_MARGIN_M = 0.02
+"""A pinch slid along a grip for leverage stops this far from the grip's end (the finger pads are 2.2 cm wide)."""
+
+
+def _grip_top_and_thickness(support: np.ndarray, center: np.ndarray, outward: np.ndarray, closing: np.ndarray,
+                            grip: np.ndarray) -> tuple[float, float] | None:
+    """(top, thickness) of the grip under a pinch at `center`, along `outward` (m): over the points
+    of `support` (S, 3) between the finger pads, the highest, and how deep they go from it before
+    free space (the first gap of `GRIP_GAP_M`). None if no point lies between the pads."""
+    d = support - center
+    near = (np.abs(d @ grip) < FINGER_PAD_HALF_WIDTH_M) & (np.abs(d @ closing) < MAX_PINCH_WIDTH_M / 2)
+    h = np.sort(support[near] @ outward)[::-1]
+    if len(h) < 2:
+        return None
+    gaps = np.flatnonzero(-np.diff(h) > GRIP_GAP_M)
+    return float(h[0]), float(h[0] - (h[gaps[0]] if len(gaps) else h[-1]))
+
+
+FINGER_PAD_HALF_WIDTH_M = 0.011
+"""Half the width of a Panda finger pad (TCP x)."""
+
+
+def _pinches(region: np.ndarray, outward: np.ndarray, kin: KinematicModel,
+             support: np.ndarray | None = None) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Pinch grasps (4, 4) of what `region` shows along `outward`, each with the points it closes on:
+    approached against `outward`, closing across the top's short side (then its long side, then
+    level with the ground) where the top is narrower than `MAX_PINCH_WIDTH_M` that way. Centred
+    between the fingers; along the grip at its middle, then `GRIP_END_MARGIN_M` short of either end
+    (a middle that is obstructed), or for a lever (a grip across a revolute axis) its far end first.
+    The TCP goes half the grip's thickness (`_grip_top_and_thickness`, in `support` (S, 3), by
+    default the region) under its top, within [`MIN_FINGER_DEPTH_M`, `FINGER_DEPTH_M`]."""
+    h = region @ outward
+    top = region[h >= h.max() - PROTRUSION_DEPTH_M]
+    if len(top) < 4:
+        return []
+    if _in_plane_axes(top, outward)[2].min() >= MAX_PINCH_WIDTH_M:
+        # Too wide to pinch as a whole: the top may be several pieces (a wheel's hub and spokes).
+        pieces = _pieces(top)
+        if len(pieces) > 1:
+            return [p for piece in pieces for p in _pinches(piece, outward, kin, region if support is None else support)]
+        return []
+    long_axis, short_axis, _ = _in_plane_axes(top, outward)
+    closings = [short_axis, long_axis]
+    level = np.cross(outward, [0.0, 0.0, 1.0])  # a level closing keeps the hand's wide side off the ground
+    if np.linalg.norm(level) > 0.5:
+        closings.append(level / np.linalg.norm(level))
+    out = []
+    for closing in closings:
+        s_all = top @ closing
+        if np.ptp(s_all) >= MAX_PINCH_WIDTH_M:
+            continue
+        grip = np.cross(outward, closing)
+        s, u = top @ closing, top @ grip
+        middle = top.mean(0) + ((s.max() + s.min()) / 2 - s.mean()) * closing + ((u.max() + u.min()) / 2 - u.mean()) * grip
+        centers = [middle]
+        if u.max() - u.min() > 2 * GRIP_END_MARGIN_M:
+            half = (u.max() - u.min()) / 2 - GRIP_END_MARGIN_M
+            ends = sorted([middle + half * grip, middle - half * grip], key=lambda p: -_radius(kin, p))
+            if _radius(kin, ends[0]) - _radius(kin, ends[1]) > GRIP_END_MARGIN_M:  # a lever: its end first
+                centers = [ends[0], middle, ends[1]]
+            else:
+                centers += ends
+        for center in centers:
+            found = _grip_top_and_thickness(region if support is None else support, center, outward, closing, grip)
+            if found is None:
+                continue
+            top_h, thickness = found
             grasp = np.eye(4)
-            grasp[:3, :3] = _frame(-outward, short_axis)
-            grasp[:3, 3] = top.mean(0) - outward * FINGER_DEPTH_M
-            return GroundedGrasp(grasp, "grasp", top, "handle")
-    return None
+            grasp[:3, :3] = _frame(-outward, closing)
+            depth = np.clip(thickness / 2, MIN_FINGER_DEPTH_M, FINGER_DEPTH_M)
+            grasp[:3, 3] = center + (top_h - center @ outward - depth) * outward
+            out.append((grasp, top))
+    return out
+
+
+HOOK_CLEARANCE_M = 0.014
+"""A hook's TCP sits this far behind the grip (against the opening direction): half a finger pad and a margin."""
+
+
+def _hooks(region: np.ndarray, outward: np.ndarray, kin: KinematicModel,
+           support: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Hooks (4, 4) behind what `region` shows along `outward`, each with the points it drags: closed
+    fingers approached against `outward` to the middle of the grip's depth, just behind the grip
+    against the opening direction, the hand's thin side along that direction."""
+    h = region @ outward
+    top = region[h >= h.max() - PROTRUSION_DEPTH_M]
+    if len(top) < 4:
+        return []
+    force = kin.force_direction(top.mean(0))
+    force = force - (force @ outward) * outward
+    if np.linalg.norm(force) < 1e-6:
+        return []
+    force /= np.linalg.norm(force)
+    closing = np.cross(outward, force)
+    found = _grip_top_and_thickness(support, top.mean(0), outward, force, closing)
+    if found is None:
+        return []
+    top_h, thickness = found
+    behind = top.mean(0) + ((top @ force).min() - top.mean(0) @ force - HOOK_CLEARANCE_M) * force
+    grasp = np.eye(4)
+    grasp[:3, :3] = _frame(-outward, closing)
+    grasp[:3, 3] = behind + (top_h - behind @ outward - np.clip(thickness / 2, MIN_FINGER_DEPTH_M, FINGER_DEPTH_M)) * outward
+    return [(grasp, top)]
+
+
+PIECE_GAP_M = 0.008
+"""Points closer than this belong to the same piece of a protrusion."""
+
+
+def _pieces(points: np.ndarray) -> list[np.ndarray]:
+    """The connected pieces of a point set (M, 3) (neighbours within `PIECE_GAP_M`), largest first,
+    each of at least 4 points."""
+    from scipy.sparse.csgraph import connected_components
+    from scipy.spatial import cKDTree
+
+    graph = cKDTree(points).sparse_distance_matrix(cKDTree(points), PIECE_GAP_M, output_type="coo_matrix")
+    n, labels = connected_components(graph, directed=False)
+    pieces = [points[labels == k] for k in range(n)]
+    return sorted([p for p in pieces if len(p) >= 4], key=len, reverse=True)
+
+
+def _radius(kin: KinematicModel, point: np.ndarray) -> float:
+    """Distance of a point from a revolute axis (0 for a prismatic joint): its leverage."""
+    if kin.joint_type != "revolute":
+        return 0.0
+    return float(np.linalg.norm(np.cross(kin.axis, point - kin.pivot)))
 
 
 def ground_grasp(points: np.ndarray, kin: KinematicModel, front: np.ndarray | None = None,
-                 obstacles: np.ndarray | None = None) -> GroundedGrasp:
+                 obstacles: np.ndarray | None = None, handle_points: np.ndarray | None = None) -> GroundedGrasp:
     """A grasp on the part from its surface points (M, 3), its joint and the horizontal direction
     its object faces (`AOTEnv.front`; see the module docstring). `obstacles` (K, 3): points of the
-    rest of the object, which must not stand in front of a handle.
+    rest of the object. `handle_points` (H, 3): points of the part known to be its handle (the
+    oracle's labelled visuals), tried first.
 
-    Handles are sought along the opening direction and along the front: first along the opening
-    direction where it is close to the front (doors, drawers) or for prismatic parts (a lid's knob),
-    else along the front first (levers, toggles, sliding sashes).
+    Candidates, in order: pinches of a handle (the labelled one, then what protrudes along each
+    outward direction, `_outward_directions`), of the whole part where it is small enough (a switch,
+    a lever), hooks behind the labelled handle (`_hooks`), then the part's free edge. The first the
+    gripper can reach without sweeping through the object or the ground (`gripper_collisions`) at
+    its planned depth wins, else the first it reaches backed off (`_least_obstructed_depth`), else
+    the least obstructed.
     """
     centroid = points.mean(0)
     force = kin.force_direction(centroid)
@@ -170,23 +393,64 @@ def ground_grasp(points: np.ndarray, kin: KinematicModel, front: np.ndarray | No
         # of the motion: press that face along the axis.
         h = points @ force
         face = points[h <= h.min() + PROTRUSION_DEPTH_M]
-        grasp = np.eye(4)
-        grasp[:3, :3] = _frame(force, _in_plane_axes(points, force)[1])
-        grasp[:3, 3] = face.mean(0)
+        long_axis, short_axis, _ = _in_plane_axes(points, force)
+        sweep = ControllerConfig().pregrasp_distance
+        for closing in (short_axis, long_axis, np.cross(force, [0.0, 0.0, 1.0])):
+            grasp = np.eye(4)
+            grasp[:3, :3] = _frame(force, closing)
+            grasp[:3, 3] = face.mean(0)
+            if gripper_collisions(grasp, np.zeros((0, 3)), sweep) == 0:  # the hand clears the ground
+                break
         return GroundedGrasp(grasp, "press", face, "button")
-    directions = [force]
-    if front is not None and force @ front < FRONT_ALIGNMENT:
-        front = np.asarray(front, np.float64)
-        directions = [force, front] if kin.joint_type == "prismatic" else [front, force]
-    if kin.joint_type == "revolute":
-        # Levers and knobs: pinched from along their axis, from the side facing up (or the front).
-        side = np.array([0.0, 0.0, 1.0]) if abs(kin.axis[2]) > 0.5 else (front if front is not None else force)
-        directions.append(kin.axis if kin.axis @ side >= 0 else -kin.axis)
-    for outward in directions:
-        grasp = _handle_along(points, kin, outward, obstacles)
-        if grasp is not None:
-            return grasp
-    return _edge_grasp(points, kin, directions[0])
+    directions = _outward_directions(points, kin, force, front)
+    candidates: list[tuple[int, GroundedGrasp]] = []  # (kind rank, grasp)
+    if handle_points is not None and len(handle_points) >= 4:
+        candidates += [(0, GroundedGrasp(g, "grasp", r, "handle")) for d in directions for g, r in _pinches(handle_points, d, kin)]
+    for d in directions:
+        for top in _protrusions(points, kin, d):
+            candidates += [(0, GroundedGrasp(g, "grasp", r, "handle")) for g, r in _pinches(top, d, kin, points)]
+    candidates += [(1, GroundedGrasp(g, "grasp", r, "part")) for d in directions for g, r in _pinches(points, d, kin)]
+    # A labelled handle the fingers cannot pinch (the hand would hit the ground or the object) is
+    # hooked. (Not a mere protrusion: behind a flush door's rim there is no room for the fingers.)
+    if handle_points is not None and len(handle_points) >= 4:
+        candidates += [(2, GroundedGrasp(g, "hook", r, "hook")) for d in directions for g, r in _hooks(handle_points, d, kin, points)]
+    candidates += [(3, _edge_grasp(points, kin, directions[0]))]
+    blockers = points if obstacles is None or not len(obstacles) else np.concatenate([points, obstacles])
+    sweep = ControllerConfig().pregrasp_distance
+
+    best, best_key = None, None
+    for index, (rank, g) in enumerate(candidates):
+        hits, grasp = _least_obstructed_depth(g.grasp, blockers, sweep, closed=g.mode == "hook")
+        if hits <= COLLISION_TOLERANCE:  # free: at its planned depth beats backed off; then kind, order
+            key = (0, grasp is not g.grasp, rank, index)
+        else:
+            key = (1, hits, rank, index)
+        if best_key is None or key < best_key:
+            best, best_key = GroundedGrasp(grasp, g.mode, g.region, g.kind), key
+    return best
+
+
+RETREAT_STEP_M = 0.004
+"""A grasp whose gripper path is obstructed is backed off along its approach in steps of this ..."""
+MAX_RETREAT_M = FINGER_DEPTH_M
+"""... up to this far: the TCP at the grip's top, the finger pads still around its outer part."""
+
+
+def _least_obstructed_depth(grasp: np.ndarray, blockers: np.ndarray, sweep: float,
+                            closed: bool = False) -> tuple[int, np.ndarray]:
+    """(collisions, grasp): the grasp as planned if the gripper reaches it freely, else backed off along
+    its approach (by `RETREAT_STEP_M`, at most `MAX_RETREAT_M`) to the first depth where it does
+    (a hand that would touch the panel beside a shallow handle), else as planned."""
+    hits = gripper_collisions(grasp, blockers, sweep, closed)
+    if hits <= COLLISION_TOLERANCE:
+        return hits, grasp
+    for retreat in np.arange(RETREAT_STEP_M, MAX_RETREAT_M + 1e-9, RETREAT_STEP_M):
+        backed = grasp.copy()
+        backed[:3, 3] -= retreat * grasp[:3, 2]
+        backed_hits = gripper_collisions(backed, blockers, sweep, closed)
+        if backed_hits <= COLLISION_TOLERANCE:
+            return backed_hits, backed
+    return hits, grasp
 
 
 def _edge_grasp(points: np.ndarray, kin: KinematicModel, outward: np.ndarray) -> GroundedGrasp:
@@ -230,7 +494,8 @@ class Oracle:
         base = getattr(base, "unwrapped", base)
         base = getattr(base, "sim_env", base)
         kin = ground_truth_kinematics(base)
-        self.grounded = ground_grasp(part_points_world(base), kin, base.front, object_points_world(base))
+        self.grounded = ground_grasp(part_points_world(base), kin, base.front, object_points_world(base),
+                                     handle_points_world(base))
         self.kinematics = kin
         self.controller = InteractionController(self.grounded.grasp, kin, mode=self.grounded.mode)
 
@@ -356,7 +621,7 @@ def ground_truth_aot_vector(env) -> np.ndarray:
         env.aot_gt_fit = cache[env.instance.key][1]
         return cache[env.instance.key][0]
     kin = ground_truth_kinematics(env)
-    grounded = ground_grasp(part_points_world(env), kin, env.front, object_points_world(env))
+    grounded = ground_grasp(part_points_world(env), kin, env.front, object_points_world(env), handle_points_world(env))
     # A region too small to fit (a sliver of an edge) is replaced by the whole part.
     region = grounded.region if len(grounded.region) >= 8 else part_points_world(env)
     fit = fit_geometric_aot(region)

@@ -18,13 +18,10 @@ DEV = Path(os.environ.get("AOT_DEV_DATA", Path(__file__).resolve().parents[1].pa
 DEV_SUBSET = ("40147:joint_1", "9128:joint_1", "102872:joint_0")  # a drawer, a door, a toggle switch
 
 
-# First instances the oracle does not open yet (see results/oracle_solvability.json). Strict: the
-# test fails once one of them opens, so this list cannot go stale.
-KNOWN_FAILURES = {
-    "OpenBoxLid": "proc_Box_100000: the lid's handle grasp slips",
-    "TurnFaucet": "proc_Faucet_100000: the lever is lost while turning",
-    "OpenWashingMachineDoor": "proc_WashingMachine_100000: round flush door, edge grasp fails",
-}
+# First instances the oracle does not open yet (see results/oracle_solvability.json), each with why.
+# Strict: the test fails once one of them opens, so this list cannot go stale. Empty: the oracle
+# opens the first test instance of every task.
+KNOWN_FAILURES: dict[str, str] = {}
 
 
 @pytest.fixture(scope="module")

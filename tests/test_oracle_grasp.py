@@ -1,0 +1,109 @@
+"""Grasp grounding (`agents.oracle.ground_grasp`) and the controller's travel bookkeeping, on
+synthetic point sets with answers worked out by hand. CPU-only, no simulator."""
+
+import numpy as np
+import pytest
+
+from agents.controller import InteractionController, KinematicModel, rotation_about
+from agents.oracle import _pieces, gripper_collisions, ground_grasp
+
+
+def box_surface(lo, hi, step=0.005) -> np.ndarray:
+    """Points on the faces of an axis-aligned box, about `step` apart: (M, 3)."""
+    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    out = []
+    for axis in range(3):
+        a, b = [i for i in range(3) if i != axis]
+        ua = np.arange(lo[a], hi[a] + 1e-9, step)
+        ub = np.arange(lo[b], hi[b] + 1e-9, step)
+        grid = np.stack(np.meshgrid(ua, ub, indexing="ij"), -1).reshape(-1, 2)
+        for value in (lo[axis], hi[axis]):
+            p = np.zeros((len(grid), 3))
+            p[:, a], p[:, b], p[:, axis] = grid[:, 0], grid[:, 1], value
+            out.append(p)
+    return np.concatenate(out)
+
+
+def door_with_bar():
+    """A 0.5 x 1.0 m door facing -x, hinged about +z at y = 0 (it opens towards -x), with a
+    vertical bar handle 4 cm proud of its face near the free edge (y = 0.45)."""
+    panel = box_surface((-0.02, 0.0, 0.5), (0.0, 0.5, 1.5), step=0.01)
+    bar = box_surface((-0.06, 0.44, 0.9), (-0.04, 0.46, 1.1), step=0.004)
+    feet = np.concatenate([box_surface((-0.04, 0.445, z - 0.005), (-0.02, 0.455, z + 0.005), 0.003) for z in (0.92, 1.08)])
+    kin = KinematicModel("revolute", np.array([0.0, 0.0, 1.0]), np.array([0.0, 0.0, 1.0]), 1.5)
+    return panel, bar, feet, kin
+
+
+def test_gripper_collisions_counts_swept_points_and_the_ground():
+    grasp = np.eye(4)
+    grasp[:3, :3] = np.stack([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [1.0, 0.0, 0.0]], axis=1)  # z = +x approach, y = +z closing
+    grasp[:3, 3] = (0.0, 0.0, 0.5)
+    assert gripper_collisions(grasp, np.zeros((0, 3)), sweep=0.1) == 0
+    # On the +y finger's path (2 cm behind the TCP, 5 cm up the closing axis, world +z): one hit.
+    assert gripper_collisions(grasp, np.array([[-0.02, 0.0, 0.55]]), sweep=0.1) == 1
+    # Between the open fingers, where the grasped part goes: free.
+    assert gripper_collisions(grasp, np.array([[0.0, 0.0, 0.5]]), sweep=0.1) == 0
+    # Closing vertically 5 cm above the ground: the hand (10 cm along y) would go through it.
+    low = grasp.copy()
+    low[2, 3] = 0.05
+    points = np.array([[5.0, 5.0, 5.0]])
+    assert gripper_collisions(low, points, sweep=0.1) == len(points) + 1
+
+
+def test_door_bar_is_pinched_across_from_the_front():
+    panel, bar, feet, kin = door_with_bar()
+    part = np.concatenate([panel, bar, feet])
+    g = ground_grasp(part, kin, front=np.array([-1.0, 0.0, 0.0]))
+    assert g.kind == "handle" and g.mode == "grasp"
+    np.testing.assert_allclose(g.grasp[:3, 2], [1.0, 0.0, 0.0], atol=0.05)  # approach into the face
+    assert abs(g.grasp[:3, 1] @ [0.0, 0.0, 1.0]) < 0.1  # closing across the vertical bar
+    assert np.linalg.norm(g.grasp[1:3, 3] - [0.45, 1.0]) < 0.03
+    assert -0.06 < g.grasp[0, 3] < -0.04  # the TCP within the bar's thickness
+
+
+def test_labelled_handle_points_win_over_geometry():
+    panel, bar, feet, kin = door_with_bar()
+    part = np.concatenate([panel, bar, feet])
+    knob = box_surface((-0.05, 0.30, 0.70), (-0.02, 0.33, 0.73), step=0.003)
+    g = ground_grasp(np.concatenate([part, knob]), kin, front=np.array([-1.0, 0.0, 0.0]), handle_points=knob)
+    assert np.linalg.norm(g.grasp[1:3, 3] - [0.315, 0.715]) < 0.02
+
+
+def test_a_lever_is_pinched_near_its_far_end_from_above():
+    # A faucet lever: a 10 cm arm along +y from a vertical axis, 5 cm above the ground.
+    arm = box_surface((-0.01, 0.0, 0.05), (0.01, 0.10, 0.065), step=0.003)
+    kin = KinematicModel("revolute", np.array([0.0, 0.0, 1.0]), np.array([0.0, 0.0, 0.0]), 1.5)
+    g = ground_grasp(arm, kin, front=np.array([1.0, 0.0, 0.0]))
+    np.testing.assert_allclose(g.grasp[:3, 2], [0.0, 0.0, -1.0], atol=0.05)  # from above: the hand clears the ground
+    assert 0.06 < g.grasp[1, 3] < 0.09  # towards the far end, short of it
+
+
+def test_pieces_splits_separate_blobs():
+    a = box_surface((0, 0, 0), (0.02, 0.02, 0.02), step=0.004)
+    b = box_surface((0.1, 0, 0), (0.12, 0.02, 0.02), step=0.004)
+    pieces = _pieces(np.concatenate([a, b]))
+    assert sorted(len(p) for p in pieces) == sorted([len(a), len(b)])
+
+
+def test_rotation_travel_is_the_turn_about_the_axis():
+    kin = KinematicModel("revolute", np.array([0.0, 0.0, 1.0]), np.zeros(3), 1.0)
+    start = rotation_about(np.array([1.0, 0.0, 0.0]), 0.3)
+    assert kin.rotation_travel(start, rotation_about(kin.axis, 0.4) @ start) == pytest.approx(0.4, abs=1e-9)
+    assert kin.rotation_travel(start, rotation_about(kin.axis, -0.2) @ start) == pytest.approx(-0.2, abs=1e-9)
+
+
+def test_regrasp_that_closes_on_nothing_returns_to_the_initial_grasp():
+    kin = KinematicModel("revolute", np.array([0.0, 0.0, 1.0]), np.zeros(3), 1.5)
+    grasp = np.eye(4)
+    grasp[:3, 3] = (0.3, 0.0, 0.5)
+    c = InteractionController(grasp, kin)
+    c._travel, c.regrasps = 0.6, 1
+    c.grasp = kin.carry(c._grasp0, 0.6)  # where the part was last held
+    c._set_stage("close")
+    obs = dict(tcp_pose=np.r_[c.grasp[:3, 3], 1.0, 0, 0, 0], gripper_opening=np.array([0.0]),
+               finger_contact=np.array([1.0, 1.0]))
+    for _ in range(c.config.close_steps):
+        c.act(obs)
+    assert c.stage == "pregrasp" and c.regrasps == 2
+    assert c.estimated_travel == 0.0
+    np.testing.assert_allclose(c.grasp, c._grasp0)

@@ -311,9 +311,11 @@ def _training_note(weights: Path) -> str:
             m = json.loads(f.read_text())
             parts.append(f"{name} net: {m['steps']} steps x {m['batch_size']} = {m['steps'] * m['batch_size']} "
                          f"synthetic samples in {m['wall_s']:.0f} s")
-    return ("targets are checked under `targets` (gap = how far from the target). The shipped weights are a "
-            "first short CPU training (" + "; ".join(parts) + "), far below the ~2 h default budget, so the "
-            "networks' joint-type and axis estimates are near chance; see docs/aotnet.md.")
+    return ("targets are checked under `targets` (gap = how far from the target). The env section measures the "
+            "whole perception pipeline: visibility-aware segmentation and the joint fit started from the "
+            "kinematic net's estimate. The shipped weights are a first short CPU training (" + "; ".join(parts)
+            + "), far below the ~2 h default budget, so the networks alone are near chance (the synthetic "
+            "section); see docs/aotnet.md.")
 
 
 def _sim_env(env):

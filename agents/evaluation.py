@@ -361,22 +361,30 @@ def run_jobs(
 # ----------------------------------------------------------------------------- statistics
 
 
+def wilson_score(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    """(centre, standard deviation) of the Wilson score interval of a success rate, as fractions.
+    Unlike the binomial p(1-p)/n, the deviation stays positive at 0 or n successes."""
+    if n == 0:
+        return (0.5, 0.5 / z)
+    p = successes / n
+    den = 1 + z * z / n
+    return (p + z * z / (2 * n)) / den, math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
+
+
 def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
     """95% Wilson score interval of a success rate, as fractions."""
     if n == 0:
         return (0.0, 1.0)
-    p = successes / n
-    den = 1 + z * z / n
-    centre = (p + z * z / (2 * n)) / den
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
-    return (max(0.0, centre - half), min(1.0, centre + half))
+    centre, sd = wilson_score(successes, n, z)
+    return (max(0.0, centre - z * sd), min(1.0, centre + z * sd))
 
 
 def summarize(rows: list[dict]) -> dict:
     """`summary[policy] = {avg, ci95, per_task, per_task_ci95, n}`, percentages.
 
     `avg` is the mean over tasks of the per-task success rate (the paper's average over tasks);
-    its interval is a normal approximation from the per-task binomial variances.
+    its interval is a normal approximation from the per-task Wilson score variances (binomial ones
+    vanish for tasks at 0% or 100%, which gave zero-width intervals).
     """
     by_policy: dict[str, dict[str, list[bool]]] = defaultdict(lambda: defaultdict(list))
     for r in rows:
@@ -386,7 +394,7 @@ def summarize(rows: list[dict]) -> dict:
         rates = {t: float(np.mean(v)) for t, v in per_task.items()}
         cis = {t: wilson_interval(sum(v), len(v)) for t, v in per_task.items()}
         avg = float(np.mean(list(rates.values())))
-        var = sum(p * (1 - p) / len(per_task[t]) for t, p in rates.items()) / len(rates) ** 2
+        var = sum(wilson_score(sum(v), len(v))[1] ** 2 for v in per_task.values()) / len(rates) ** 2
         half = 1.96 * math.sqrt(var)
         summary[policy] = {
             "avg": round(100 * avg, 2),

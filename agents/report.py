@@ -78,7 +78,7 @@ def render_markdown(result: dict) -> str:
     return (
         "# Success rates\n\n" + head + "\n\n## Average over tasks\n\n" + summary_table(result)
         + "\n\nAverages are the mean over tasks of each task's success rate; intervals are 95% "
-        "(Wilson per task, normal approximation for the average). The paper's numbers are over 653 real "
+        "(Wilson per task; for the average, a normal approximation from the per-task Wilson variances). The paper's numbers are over 653 real "
         "PartNet-Mobility objects, ours over the split named above.\n\n## Per task (% [95% CI])\n\n"
         + per_task_table(result) + "\n"
     )

@@ -83,6 +83,16 @@ def test_exact_numbers_with_fake_agents(workers):
     assert 0 < lo < 100 and hi == 100.0
 
 
+def test_average_interval_has_width_when_every_task_is_all_or_nothing():
+    rows = [{"policy": "p", "task": t, "success": ok} for t, ok in (("A", True), ("B", False)) for _ in range(3)]
+    s = ev.summarize(rows)["p"]
+    assert s["avg"] == 50.0
+    lo, hi = s["ci95"]
+    assert lo < 50.0 < hi  # binomial variances are 0 here; Wilson's are not
+    centre, sd = ev.wilson_score(3, 3)
+    assert sd > 0 and centre < 1.0
+
+
 def test_wilson_interval_by_hand():
     # 5 of 10 at z=1.96: centre 0.5, half-width 1.96*sqrt(0.025+0.0096)/1.384 = 0.2634.
     lo, hi = ev.wilson_interval(5, 10)

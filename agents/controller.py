@@ -72,6 +72,12 @@ class KinematicModel:
         if not (np.isfinite(self.travel) and self.travel > 0):
             raise ValueError(f"kinematic travel must be positive, got {self.travel}")
 
+    def radius(self, point: np.ndarray) -> float:
+        """Distance of a point (3,) from the revolute axis, m: its leverage (0 for a prismatic joint)."""
+        if self.joint_type != "revolute":
+            return 0.0
+        return float(np.linalg.norm(np.cross(self.axis, np.asarray(point, np.float64) - self.pivot)))
+
     def carry(self, pose: np.ndarray, amount: float) -> np.ndarray:
         """A pose moved rigidly with the part by `amount` (rad or m) of joint travel: (4, 4)."""
         out = np.array(pose, np.float64)
@@ -343,8 +349,7 @@ class InteractionController:
                 return self._move_to(tcp, self._offset(tcp, -cfg.pregrasp_distance), 1.0 if self.mode == "grasp" else -1.0)
         lead = cfg.step
         if kin.joint_type == "revolute":
-            radius = np.linalg.norm(np.cross(kin.axis, tcp[:3, 3] - kin.pivot))
-            lead = cfg.step / max(radius, 0.05)
+            lead = cfg.step / max(kin.radius(tcp[:3, 3]), 0.05)
         target = kin.carry(self._grasp0, self._travel + lead)
         if self._holding(obs):
             self._last_travel_held = self._travel
@@ -355,10 +360,8 @@ class InteractionController:
         it), or for a grasp near a revolute axis (`orientation_radius`), where the TCP barely moves,
         its turn about the axis."""
         kin = self.kinematics
-        if kin.joint_type == "revolute":
-            radius = np.linalg.norm(np.cross(kin.axis, self._held_at - kin.pivot))
-            if radius < self.config.orientation_radius:
-                return kin.rotation_travel(self._held_rot, tcp[:3, :3])
+        if kin.joint_type == "revolute" and kin.radius(self._held_at) < self.config.orientation_radius:
+            return kin.rotation_travel(self._held_rot, tcp[:3, :3])
         return kin.travel_of(self._held_at, tcp[:3, 3])
 
     def _last_held_travel(self) -> float:

@@ -67,9 +67,13 @@ def ground_truth_kinematics(env) -> KinematicModel:
 
 def part_points_world(env, n: int = PART_SAMPLES) -> np.ndarray:
     """(n, 3) points sampled on the moving part's visual mesh, in the world frame, at the current state."""
+    return _sample_on_part(env, env.part_mesh(visual=True), n)
+
+
+def _sample_on_part(env, mesh, n: int) -> np.ndarray:
+    """(n, 3) points sampled (seed 0) on a mesh in the moving link's frame, moved to the world."""
     import trimesh
 
-    mesh = env.part_mesh(visual=True)
     pts, _ = trimesh.sample.sample_surface(mesh, n, seed=0)
     m = env.target_link.pose.to_transformation_matrix()[0].cpu().numpy().astype(np.float64)
     return np.asarray(pts, np.float64) @ m[:3, :3].T + m[:3, 3]
@@ -83,7 +87,6 @@ def handle_points_world(env, n: int = PART_SAMPLES // 4) -> np.ndarray | None:
     """(n, 3) points on the moving part's visuals labelled as its handle, world, current state; None
     if the part has no handle visual (many real objects name none)."""
     import sapien
-    import trimesh
     from mani_skill.utils.geometry.trimesh_utils import get_render_shape_meshes, merge_meshes
 
     comp = env.target_link._objs[0].entity.find_component_by_type(sapien.render.RenderBodyComponent)
@@ -91,9 +94,7 @@ def handle_points_world(env, n: int = PART_SAMPLES // 4) -> np.ndarray | None:
     mesh = merge_meshes([m for s in shapes for m in get_render_shape_meshes(s)]) if shapes else None
     if mesh is None or mesh.area <= 0:
         return None
-    pts, _ = trimesh.sample.sample_surface(mesh, n, seed=0)
-    m = env.target_link.pose.to_transformation_matrix()[0].cpu().numpy().astype(np.float64)
-    return np.asarray(pts, np.float64) @ m[:3, :3].T + m[:3, 3]
+    return _sample_on_part(env, mesh, n)
 
 
 def object_points_world(env, n: int = PART_SAMPLES) -> np.ndarray:
@@ -299,8 +300,8 @@ def _pinches(region: np.ndarray, outward: np.ndarray, kin: KinematicModel,
         centers = [middle]
         if u.max() - u.min() > 2 * GRIP_END_MARGIN_M:
             half = (u.max() - u.min()) / 2 - GRIP_END_MARGIN_M
-            ends = sorted([middle + half * grip, middle - half * grip], key=lambda p: -_radius(kin, p))
-            if _radius(kin, ends[0]) - _radius(kin, ends[1]) > GRIP_END_MARGIN_M:  # a lever: its end first
+            ends = sorted([middle + half * grip, middle - half * grip], key=lambda p: -kin.radius(p))
+            if kin.radius(ends[0]) - kin.radius(ends[1]) > GRIP_END_MARGIN_M:  # a lever: its end first
                 centers = [ends[0], middle, ends[1]]
             else:
                 centers += ends
@@ -361,13 +362,6 @@ def _pieces(points: np.ndarray) -> list[np.ndarray]:
     n, labels = connected_components(graph, directed=False)
     pieces = [points[labels == k] for k in range(n)]
     return sorted([p for p in pieces if len(p) >= 4], key=len, reverse=True)
-
-
-def _radius(kin: KinematicModel, point: np.ndarray) -> float:
-    """Distance of a point from a revolute axis (0 for a prismatic joint): its leverage."""
-    if kin.joint_type != "revolute":
-        return 0.0
-    return float(np.linalg.norm(np.cross(kin.axis, point - kin.pivot)))
 
 
 def ground_grasp(points: np.ndarray, kin: KinematicModel, front: np.ndarray | None = None,

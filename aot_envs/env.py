@@ -368,7 +368,7 @@ class AOTEnv(BaseEnv):
         The TCP is moved into the link frame, so that the points need not be moved.
         """
         if self.gpu_sim_enabled:
-            m = self.target_link.pose.to_transformation_matrix()
+            m = self._target_link_matrix()
             tcp_local = ((self.agent.tcp.pose.p - m[:, :3, 3])[:, None] @ m[:, :3, :3])  # (B, 1, 3)
             return torch.linalg.norm(self._part_points_local - tcp_local, dim=-1).min(dim=1).values
         # One env on the CPU: a few numpy ops on SAPIEN's poses instead of a dozen small torch ops.

@@ -29,6 +29,7 @@ from torch import Tensor
 
 from agents.aotnet.data import axis_angle_matrix
 from agents.aotnet.encoder import subsample
+from agents.aotnet.model import rms_radius
 
 TRIM = 0.3
 """Fraction of worst-matched points the forward Chamfer ignores (segmentation errors, occlusion)."""
@@ -180,7 +181,7 @@ def fit_template(kind: str, part0: Tensor, part1: Tensor, cloud0: Tensor,
     backward = len(part0) < max(MIN_INITIAL_POINTS, MIN_INITIAL_FRACTION * len(part1))
     source, target, trim = (part1, cloud0, HIDDEN_TRIM) if backward else (part0, part1, TRIM)
     centre = source.mean(0)
-    scale = (source - centre).pow(2).sum(-1).mean().sqrt().clamp_min(1e-3)
+    scale = rms_radius(source[None], centre[None])[0].clamp_min(1e-3)
     source_n = subsample(((source - centre) / scale)[None], points)[0]
     target_n = subsample(((target - centre) / scale)[None], points)[0]
     if guess is not None:  # into normalized coordinates, and inverted for the backward fit

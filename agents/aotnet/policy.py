@@ -75,13 +75,8 @@ def choose_grasp(candidates: np.ndarray, fallback: GroundedGrasp, part: np.ndarr
         if near <= ON_PART_M and g[:3, 2] @ front < 0:
             pool.append((g, "aot"))
 
-    def leverage(g: np.ndarray) -> float:
-        if kin.joint_type == "prismatic":
-            return 0.0
-        return float(np.linalg.norm(np.cross(kin.axis, g[:3, 3] - kin.pivot)))
-
     # The cloud-grounded grasp wins ties: it was built to be reachable from the part's own surface.
-    best = max(pool, key=lambda c: (leverage(c[0]), c[1] == "cloud"))
+    best = max(pool, key=lambda c: (kin.radius(c[0][:3, 3]), c[1] == "cloud"))
     return best
 
 

@@ -34,10 +34,10 @@ class Segmentation:
     """(M,) bool: final-cloud points on the moving part."""
     radius: float
     """The median distance threshold used over the initial cloud, in metres (for diagnostics)."""
-    changed_initial: Tensor | None = None
+    changed_initial: Tensor
     """(N,) bool: initial points with no close final neighbour (the part, plus static surfaces the
     final view hides); equals `initial_mask` without a camera position."""
-    changed_final: Tensor | None = None
+    changed_final: Tensor
     """(M,) bool: the same for the final points (the part, plus revealed surfaces)."""
 
     @property
@@ -127,11 +127,12 @@ def segment_moving(initial: Tensor, final: Tensor, eye: Tensor | None = None, ra
     (d0, i0), (d1, i1) = _self_knn(initial, k), _self_knn(final, k)
     near01, near10 = _cross_nearest(initial, final)
     tol0, tol1 = radius_factor * local_spacing(d0), radius_factor * local_spacing(d1)
-    changed0, changed1 = _vote(near01 > tol0, i0[:, :vote_k]), _vote(near10 > tol1, i1[:, :vote_k])
-    moved0, moved1 = near01 > tol0, near10 > tol1
-    if eye is not None:
-        eye = torch.as_tensor(eye, dtype=initial.dtype)
-        moved0 = moved0 & (visibility(initial, final, eye, tol0) >= 0)
-        moved1 = moved1 & (visibility(final, initial, eye, tol1) >= 0)
+    raw0, raw1 = near01 > tol0, near10 > tol1
+    changed0, changed1 = _vote(raw0, i0[:, :vote_k]), _vote(raw1, i1[:, :vote_k])
+    if eye is None:
+        return Segmentation(changed0, changed1, float(tol0.median()), changed0, changed1)
+    eye = torch.as_tensor(eye, dtype=initial.dtype)
+    moved0 = raw0 & (visibility(initial, final, eye, tol0) >= 0)
+    moved1 = raw1 & (visibility(final, initial, eye, tol1) >= 0)
     return Segmentation(_vote(moved0, i0[:, :vote_k]), _vote(moved1, i1[:, :vote_k]), float(tol0.median()),
                         changed0, changed1)

@@ -11,6 +11,7 @@ Flow: `plan_jobs` lists (policy, instance, seed) jobs -> `run_jobs` runs them in
 from __future__ import annotations
 
 import importlib
+import json
 import math
 import multiprocessing as mp
 import sys
@@ -63,6 +64,13 @@ class PolicySpec:
     def available(self) -> bool:
         return self.checkpoint is None or self.checkpoint.exists()
 
+    def training_budget(self) -> dict | None:
+        """What training the checkpoint had (`frames`, `updates`, `wall_s`, `command`...), from the JSON
+        written beside it (`agents.rl.policy.export_policy`, `agents.rl.sb3_reference`); None if none."""
+        if self.checkpoint is None or not self.checkpoint.with_suffix(".json").exists():
+            return None
+        return json.loads(self.checkpoint.with_suffix(".json").read_text())
+
     def make(self) -> Agent:
         module, attr = self.factory.split(":")
         return getattr(importlib.import_module(module), attr)(**dict(self.kwargs))
@@ -86,6 +94,12 @@ POLICIES: dict[str, PolicySpec] = {
     # AOT vector), so it reads the raw mode rather than having the env compute the vector too.
     "aotnet": PolicySpec("aotnet", "raw", "agents.aotnet.policy:AOTNetAgent"),
     **{f"{a}/{o}": _rl_spec(a, o) for a in RL_ALGOS for o in RL_OBS},
+    # The ecosystem cross-check (issue: SB3's own SAC on raw_jp, same budget as ours).
+    "sb3-sac/raw_jp": PolicySpec(
+        "sb3-sac/raw_jp", "raw_jp", "agents.rl.sb3_reference:SB3Agent",
+        kwargs=(("checkpoint", CHECKPOINT_DIR / "rl" / "sb3-sac__raw_jp.zip"),),
+        checkpoint=CHECKPOINT_DIR / "rl" / "sb3-sac__raw_jp.zip",
+        train_command="python -m agents.rl.sb3_reference"),
 }
 TABLE_POLICIES = tuple(POLICIES)
 
@@ -202,7 +216,11 @@ def run_episode(env, agent: Agent, job: Job, record_dir: str | None = None) -> d
     does the same for errors of the env, prefixed `env:`. Both are bugs to fix, listed in the JSON.
     """
     t0 = time.perf_counter()
-    obs, info = env.reset(seed=job.seed, options={"object_id": job.object_id, "joint": job.joint})
+    # A freshly built scene (~0.3 s): PhysX keeps contact state across a reset's teleports, so an
+    # episode in a reused scene depended on the one before it (an oracle switch episode opened to
+    # 0.848 fresh, 0.813 after another), and so on which jobs a worker happened to run first.
+    obs, info = env.reset(seed=job.seed, options={"object_id": job.object_id, "joint": job.joint,
+                                                  "reconfigure": True})
     success, best_open, steps = bool(info.get("success", False)), float(info["open_fraction"]), 0
     error = None
     frames = [env.render()] if record_dir else []

@@ -585,13 +585,14 @@ def fit_geometric_aot(points: np.ndarray, templates: tuple[str, ...] = FIT_TEMPL
         p = torch.as_tensor(init, dtype=torch.float32)[None].clamp(low, high).clone().requires_grad_(True)
         shift = torch.zeros(1, 3, requires_grad=True)
         opt = torch.optim.Adam([p, shift], lr=FIT_LR)
-        for _ in range(steps):
-            opt.zero_grad()
-            m = pose_t.clone()
-            m[:, :3, 3] = m[:, :3, 3] + shift
-            loss = aot_core.point2mesh_loss(t, p.clamp(low, high), pts, pose=m).mean()
-            loss.backward()
-            opt.step()
+        with torch.enable_grad():  # a descent, also when called under no_grad (a torchrl collector)
+            for _ in range(steps):
+                opt.zero_grad()
+                m = pose_t.clone()
+                m[:, :3, 3] = m[:, :3, 3] + shift
+                loss = aot_core.point2mesh_loss(t, p.clamp(low, high), pts, pose=m).mean()
+                loss.backward()
+                opt.step()
         with torch.no_grad():
             m = pose_t.clone()
             m[:, :3, 3] += shift

@@ -38,15 +38,24 @@ def summary_table(result: dict) -> str:
     """Markdown: one row per policy, ours next to the paper's average."""
     s = result["summary"]
     lines = [
-        "| Policy | Ours: avg success % [95% CI] | Episodes | Paper avg % |",
-        "|---|---|---|---|",
+        "| Policy | Ours: avg success % [95% CI] | Episodes | Paper avg % | Training budget |",
+        "|---|---|---|---|---|",
     ]
     for policy in list(POLICIES) + [p for p in s if p not in POLICIES]:
         ours = _fmt(s[policy]) if policy in s else _status(policy, result)
         n = s[policy]["n"] if policy in s else 0
         paper = PAPER_AVG.get(policy)
-        lines.append(f"| {policy} | {ours} | {n} | {paper if paper is not None else '-'} |")
+        budget = _budget(result.get("training", {}).get(policy))
+        lines.append(f"| {policy} | {ours} | {n} | {paper if paper is not None else '-'} | {budget} |")
     return "\n".join(lines)
+
+
+def _budget(training: dict | None) -> str:
+    """A trained row's budget, said plainly: these rows are far below the paper's training."""
+    if training is None:
+        return "-"
+    return (f"{training['frames']:,} env steps, {training['updates']:,} updates, "
+            f"{training['wall_s'] / 60:.0f} min (under-trained)")
 
 
 def per_task_table(result: dict) -> str:

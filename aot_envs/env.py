@@ -147,6 +147,7 @@ class AOTEnv(BaseEnv):
     """
 
     SUPPORTED_ROBOTS = ["floating_panda_gripper"]
+
     SUPPORTED_OBS_MODES = ("none",)
     SUPPORTED_REWARD_MODES = ("normalized_dense", "dense", "sparse", "none")
 
@@ -312,6 +313,11 @@ class AOTEnv(BaseEnv):
         return self.instances[int(self._instance_rng.randint(len(self.instances)))]
 
     def reset(self, seed=None, options=None):
+        """ManiSkill's reset with the instance chosen by `choose_instance`. The scene is rebuilt only
+        when the instance changes, or with `options={"reconfigure": True}` (~0.3 s). Without a rebuild,
+        PhysX keeps contact state across the reset's teleports: a same-seed episode then matches its
+        first run only up to the first contact. Pass `reconfigure` where episodes must not depend on
+        the ones before them (the evaluator does)."""
         options = dict(options or {})
         if not hasattr(self, "_instance_rng"):
             self._instance_rng = np.random.RandomState(0)
@@ -446,6 +452,10 @@ class AOTEnv(BaseEnv):
         q[:, 6:] = 0.04
         robot.set_qpos(q)
         robot.set_qvel(torch.zeros_like(q))
+        # The drives too: left at the last episode's targets, they made a reset's physics depend on
+        # the episode before it (a same-seed rollout diverged after a first contact).
+        robot.set_joint_drive_targets(q, joints=robot.active_joints)
+        robot.set_joint_drive_velocity_targets(torch.zeros_like(q), joints=robot.active_joints)
         self.agent.controller.reset()
 
     def _place_gripper_at_start(self, rng: np.random.RandomState):

@@ -128,6 +128,16 @@ def test_the_door_fit_finds_the_hinge_not_the_symmetric_flip():
     assert float(best.move(edge)[0, 0]) < -0.3
 
 
+def test_the_fit_runs_under_no_grad_as_inside_a_torchrl_collector():
+    c0, c1, _, _ = _scene("door")
+    seg = segment_moving(c0, c1, torch.as_tensor(EYE, dtype=torch.float32))
+    args = (c0[seg.initial_mask], c1[seg.final_mask], c0)
+    with torch.no_grad():
+        quiet, _ = fit_joint(*args)
+    best, _ = fit_joint(*args)
+    assert quiet.kind == best.kind and torch.equal(quiet.axis, best.axis) and quiet.cost == best.cost
+
+
 def test_a_drawer_that_hides_its_own_front_is_fitted_backwards_as_a_slide():
     c0, c1, _, _ = _scene("drawer")
     seg = segment_moving(c0, c1, torch.as_tensor(EYE, dtype=torch.float32))

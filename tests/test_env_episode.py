@@ -263,3 +263,27 @@ def test_reach_distance_equals_the_nearest_part_point(raw_env):
         raw_env.step(rng.uniform(-1, 1, 7).astype(np.float32))
         brute = torch.linalg.norm(sim._part_points_world() - sim.agent.tcp.pose.p[:, None], dim=-1).min(dim=1).values
         torch.testing.assert_close(sim._tcp_to_part_distance(), brute, atol=1e-5, rtol=0)
+
+
+def _oracle_rollout(env, options: dict, steps: int = 90) -> list[np.ndarray]:
+    from agents.oracle import OracleAgent
+
+    obs, info = env.reset(seed=3, options=options)
+    agent = OracleAgent()
+    agent.reset(obs, info, env=env)
+    out = []
+    for _ in range(steps):
+        obs, _, _, _, info = env.step(agent.act(obs, info))
+        out.append(np.concatenate([obs["tcp_pose"], obs["gripper_opening"], [info["open_fraction"]]]))
+    return out
+
+
+def test_reconfigured_reset_replays_a_contact_rich_episode(raw_env):
+    # The oracle grasps and pulls (contacts from about step 50): a rebuilt scene replays it exactly,
+    # whatever ran in it before (PhysX contact state survives a plain reset's teleports).
+    _, info = raw_env.reset(seed=3)
+    options = {"object_id": info["object_id"], "joint": info["joint"], "reconfigure": True}
+    first = _oracle_rollout(raw_env, options)
+    assert first[-1][-1] > 0.05  # the drawer moved: the rollout had contacts
+    again = _oracle_rollout(raw_env, options)
+    np.testing.assert_array_equal(np.array(first), np.array(again))

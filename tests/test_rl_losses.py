@@ -85,6 +85,16 @@ def test_sac_critic_loss_zero_when_target_matches():
     assert loss(batch(reward=1.0))["loss_qvalue"].item() == pytest.approx(0.0, abs=1e-5)
 
 
+def test_bootstrap_through_terminations_restores_the_target_at_success():
+    # The batch of the first test with its terminations cleared: every target is 1 + 0.5 * 2 = 2 = Q.
+    from agents.rl.trainer import bootstrap_through_terminations
+
+    loss = loss_for("sac", [2.0], gamma=0.5, num_critics=2)
+    data = bootstrap_through_terminations(batch(reward=1.0, done_first_half=True))
+    assert data["next", "done"][: BATCH // 2].all() and not data["next", "terminated"].any()
+    assert loss(data)["loss_qvalue"].item() == pytest.approx(0.0, abs=1e-5)
+
+
 def test_sac_actor_loss_is_minus_min_critic():
     # Critic ensemble [3, 5] (different per critic via a list): actor loss = alpha*logp - min = -3.
     cfg = TrainConfig(algo="sac", loss=LossConfig(alpha_init=TINY_ALPHA, num_critics=2))

@@ -18,6 +18,7 @@ from agents.aotnet.data import axis_angle_matrix
 from agents.aotnet.joint_fit import fit_template
 
 
+@torch.enable_grad()  # a descent, also when called under no_grad (a torchrl collector)
 def refine(name: str, params: Tensor, pose: Tensor, cloud: Tensor, steps: int = 20,
            lr: float = 0.005) -> tuple[Tensor, Tensor]:
     """params (K,), pose (4, 4), cloud (P, 3) world -> refined (params (K,), pose (4, 4))."""

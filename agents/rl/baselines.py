@@ -47,7 +47,8 @@ def existing_run(root: Path, algo: str, obs: str, seed: int) -> Path | None:
 
 
 def plot_learning_curve(run_dir: Path, out: Path) -> Path:
-    """Train and eval success rate against env steps, from the run's `log.jsonl`."""
+    """Success rate (train and held-out eval) and episode return against env steps, from the run's
+    `log.jsonl`: the return shows learning while success is still rare."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -56,13 +57,19 @@ def plot_learning_curve(run_dir: Path, out: Path) -> Path:
     from agents.rl.run_log import read_log
 
     records = read_log(run_dir)
-    fig, ax = plt.subplots(figsize=(5, 3.2))
+    fig, (ax, ax_ret) = plt.subplots(1, 2, figsize=(9, 3.2))
     for key, label in (("train/success", "train (exploring)"), ("eval/success_rate", "eval (held-out)")):
         pts = [(r["step"], r[key]) for r in records if key in r]
         if pts:
             ax.plot(*zip(*pts), marker="." if key.startswith("eval") else None, label=label)
     ax.set(xlabel="env steps", ylabel="success rate", ylim=(-0.02, 1.02), title=run_dir.name)
     ax.legend(loc="upper left")
+    for key, label in (("train/episode_reward", "train (exploring)"), ("eval/return", "eval (held-out)")):
+        pts = [(r["step"], r[key]) for r in records if key in r]
+        if pts:
+            ax_ret.plot(*zip(*pts), marker="." if key.startswith("eval") else None, label=label)
+    ax_ret.set(xlabel="env steps", ylabel="episode return (dense reward)", title="return")
+    ax_ret.legend(loc="upper left")
     fig.tight_layout()
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=120)

@@ -72,6 +72,12 @@ class LossConfig:
     """Initial entropy temperature (learned towards target entropy -dim(action))."""
     target_update_tau: float = 0.005
     """Polyak factor of the target critics."""
+    bootstrap_at_success: bool = True
+    """Bootstrap the value target through the env's success terminations (ManiSkill's own SAC
+    baseline does the same, `bootstrap_at_done="always"`). The envs end an episode at success; cut
+    there, the return makes staying alive worth more than succeeding while the entropy bonus is
+    positive: SAC on the stand-in env, ours and SB3's alike, solved it at 2k steps and lost it by 3k
+    (docs/rl.md, Known issues)."""
 
     def critics(self, algo: str) -> int:
         return self.num_critics if self.num_critics is not None else (2 if algo == "sac" else 5)

@@ -7,6 +7,7 @@ looks for it; `load_policy(checkpoint)` reads that file (or a run's full `checkp
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -18,6 +19,7 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 from agents.rl.checkpoint import atomic_save, resolve_checkpoint
 from agents.rl.config import TrainConfig
 from agents.rl.factories import make_actor_critic_from_specs, policy_keys
+from agents.rl.run_log import read_log
 
 ACTOR_PREFIX = "actor_network_params."
 
@@ -27,15 +29,30 @@ def _actor_state(loss_state: dict) -> dict:
 
 
 def export_policy(run_dir: str | Path, out: str | Path) -> Path:
-    """Write the acting part of a run's checkpoint to `out` (atomic)."""
-    state = torch.load(resolve_checkpoint(run_dir), map_location="cpu", weights_only=False)
+    """Write the acting part of a run's checkpoint to `out` (atomic), and its training budget beside it
+    (`out` with suffix `.json`: steps, updates, seed, wall time, run, command) for the table."""
+    checkpoint = resolve_checkpoint(run_dir)
+    state = torch.load(checkpoint, map_location="cpu", weights_only=False)
     if "observation_shapes" not in state:
         raise ValueError(f"{run_dir} was saved without observation shapes; retrain or resume it once to re-save")
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     atomic_save({key: state[key] for key in ("config", "frames", "updates", "observation_shapes", "action_bounds")}
                 | {"actor": _actor_state(state["loss"])}, out)
+    cfg = state["config"]
+    elapsed = [r["time/elapsed_s"] for r in read_log(checkpoint.parent) if "time/elapsed_s" in r]
+    out.with_suffix(".json").write_text(json.dumps({
+        "frames": state["frames"], "updates": state["updates"], "seed": cfg["seed"],
+        "wall_s": round(sum(_segments(elapsed)), 1), "run": checkpoint.parent.name,
+        "command": f"python train_rl.py --algo {cfg['algo']} --obs {cfg['obs']} --steps {state['frames']} "
+                   f"--seed {cfg['seed']}"}, indent=2))
     return out
+
+
+def _segments(elapsed: list[float]) -> list[float]:
+    """The wall time of each (resumed) training segment from a log's running `time/elapsed_s`."""
+    ends = [a for a, b in zip(elapsed, elapsed[1:]) if b < a] + elapsed[-1:]
+    return ends
 
 
 class RLAgent:

@@ -42,6 +42,14 @@ def gradient_step(loss: SACLoss, optimizer: torch.optim.Optimizer, target_update
     return losses.detach()
 
 
+def bootstrap_through_terminations(data: TensorDictBase) -> TensorDictBase:
+    """The batch with `("next", "terminated")` cleared, so the losses' TD targets bootstrap from the
+    next state everywhere; `("next", "done")` is kept (episodes still end and reset). The suite's
+    envs terminate only at success (`LossConfig.bootstrap_at_success` says why not to cut there)."""
+    data["next", "terminated"] = torch.zeros_like(data["next", "terminated"])
+    return data
+
+
 class Trainer:
     """Holds a run's networks, optimizer, replay buffer and counters; `train()` runs to `cfg.steps`."""
 
@@ -133,6 +141,8 @@ class Trainer:
             for data in collector:
                 timers["collect"] += time.perf_counter() - tick
                 data = data.reshape(-1)
+                if cfg.loss.bootstrap_at_success:
+                    data = bootstrap_through_terminations(data)
                 new = data.numel()
                 self.frames += new
                 warmup_left = max(warmup_left - new, 0)

@@ -398,15 +398,18 @@ def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, flo
 
 
 def summarize(rows: list[dict]) -> dict:
-    """`summary[policy] = {avg, ci95, per_task, per_task_ci95, n}`, percentages.
+    """`summary[policy] = {avg, ci95, per_task, per_task_ci95, n, max_open}`, percentages.
 
     `avg` is the mean over tasks of the per-task success rate (the paper's average over tasks);
     its interval is a normal approximation from the per-task Wilson score variances (binomial ones
     vanish for tasks at 0% or 100%, which gave zero-width intervals).
     """
     by_policy: dict[str, dict[str, list[bool]]] = defaultdict(lambda: defaultdict(list))
+    opened: dict[str, list[float]] = defaultdict(list)
     for r in rows:
         by_policy[r["policy"]][r["task"]].append(bool(r["success"]))
+        if "max_open_fraction" in r:
+            opened[r["policy"]].append(float(r["max_open_fraction"]))
     summary = {}
     for policy, per_task in by_policy.items():
         rates = {t: float(np.mean(v)) for t, v in per_task.items()}
@@ -420,5 +423,8 @@ def summarize(rows: list[dict]) -> dict:
             "per_task": {t: round(100 * p, 2) for t, p in rates.items()},
             "per_task_ci95": {t: [round(100 * lo, 2), round(100 * hi, 2)] for t, (lo, hi) in cis.items()},
             "n": sum(len(v) for v in per_task.values()),
+            # The mean over episodes of the furthest the part got: progress that success hides
+            # (an under-trained RL row at 0% that moves parts a little differs from one that never does).
+            **({"max_open": round(100 * float(np.mean(opened[policy])), 2)} if opened[policy] else {}),
         }
     return summary

@@ -38,15 +38,16 @@ def summary_table(result: dict) -> str:
     """Markdown: one row per policy, ours next to the paper's average."""
     s = result["summary"]
     lines = [
-        "| Policy | Ours: avg success % [95% CI] | Episodes | Paper avg % | Training budget |",
-        "|---|---|---|---|---|",
+        "| Policy | Ours: avg success % [95% CI] | Episodes | Mean max. opening % | Paper avg % | Training budget |",
+        "|---|---|---|---|---|---|",
     ]
     for policy in list(POLICIES) + [p for p in s if p not in POLICIES]:
         ours = _fmt(s[policy]) if policy in s else _status(policy, result)
         n = s[policy]["n"] if policy in s else 0
         paper = PAPER_AVG.get(policy)
         budget = _budget(result.get("training", {}).get(policy))
-        lines.append(f"| {policy} | {ours} | {n} | {paper if paper is not None else '-'} | {budget} |")
+        opening = f"{s[policy]['max_open']:.0f}" if policy in s and "max_open" in s[policy] else "-"
+        lines.append(f"| {policy} | {ours} | {n} | {opening} | {paper if paper is not None else '-'} | {budget} |")
     return "\n".join(lines)
 
 
@@ -88,7 +89,9 @@ def render_markdown(result: dict) -> str:
         "# Success rates\n\n" + head + "\n\n## Average over tasks\n\n" + summary_table(result)
         + "\n\nAverages are the mean over tasks of each task's success rate; intervals are 95% "
         "(Wilson per task; for the average, a normal approximation from the per-task Wilson variances). The paper's numbers are over 653 real "
-        "PartNet-Mobility objects, ours over the split named above.\n\n## Per task (% [95% CI])\n\n"
+        "PartNet-Mobility objects, ours over the split named above. *Mean max. opening* is the mean over "
+        "episodes of the furthest the target joint got (% of its range): progress that a 0% success rate hides. "
+        "RL rows name the training they had: far less than the paper's, so they are under-trained.\n\n## Per task (% [95% CI])\n\n"
         + per_task_table(result) + "\n"
     )
 

@@ -2,7 +2,7 @@
 
 The run uses the stand-in env of `tests/rl_standin_env.py` (by `--env.env-id`), small networks
 and a few updates, so it takes seconds. `test_smoke_run_real_env` runs the same on the real
-`AOT/OpenDoor-v0` when asked (`AOT_RL_REAL_ENV=1`): making that env alone takes 1-2 minutes here.
+`AOT/OpenDoor-v0` (about a minute: each process compiles lavapipe's pipelines for its first camera).
 """
 
 from __future__ import annotations
@@ -97,18 +97,16 @@ def test_resume_of_missing_run_names_the_fix(tmp_path):
     assert res.returncode != 0 and "pass --resume a run folder" in res.stderr
 
 
-@pytest.mark.skipif(os.environ.get("AOT_RL_REAL_ENV") != "1",
-                    reason="opt-in (AOT_RL_REAL_ENV=1): on the real AOT/OpenDoor-v0 env this takes ~5 min on "
-                           "2 cores, mostly making the env (1-2 min each, train and eval); the stand-in smoke "
-                           "test above covers the same code path")
 def test_smoke_run_real_env(tmp_path):
     run = tmp_path / "real"
+    # The real AOT/OpenDoor-v0 env (train and test splits) behind the same CLI, with small networks.
     res = train_rl("--algo", "tqc", "--obs", "raw_jp", "--steps", "300", "--env.task", "OpenDoor",
+                   "--network.hidden", "32", "32", "--network.vector-hidden", "32", "--optim.batch-size", "32",
                    "--collector.init-random-frames", "100", "--eval.every", "0", "--eval.episodes", "1",
-                   "--log.root", str(tmp_path), "--run-name", run.name, "--log.no-progress-bar", timeout=1200)
+                   "--log.root", str(tmp_path), "--run-name", run.name, "--log.no-progress-bar", timeout=600)
     assert res.returncode == 0, res.stderr[-3000:]
     end = read_log(run)[-1]
     assert end["event"] == "end" and end["step"] == 300 and end["eval/episode_length"] > 0
-    res = train_rl("--resume", str(run), "--steps", "400", timeout=1200)
+    res = train_rl("--resume", str(run), "--steps", "400", timeout=600)
     assert res.returncode == 0, res.stderr[-3000:]
     assert read_log(run)[-1]["step"] == 400

@@ -17,7 +17,7 @@ import multiprocessing as mp
 import sys
 import time
 import traceback
-from collections import defaultdict
+from collections import OrderedDict, defaultdict
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any, Callable, Protocol
@@ -290,24 +290,39 @@ def perception_errors(env, estimate: dict) -> dict:
     return out
 
 
+MAX_WORKER_ENVS = 6
+"""Envs a worker keeps (least recently used dropped first). Jobs come task by task, so this holds
+one task's envs for every observation mode the policies use (4 in the full table); keeping all
+17 x 4 cost ~100 MB each, ~7 GB per worker."""
+
+
 class _Worker:
-    """Per-process cache of envs and agents, so a worker builds each once."""
+    """Per-process cache of envs and agents, so a worker builds each once per task."""
 
     def __init__(self, settings: EnvSettings, make_env: Callable, make_agent: Callable):
         self.settings, self.make_env, self.make_agent = settings, make_env, make_agent
-        self.envs: dict[tuple[str, str], Any] = {}
+        self.envs: OrderedDict[tuple[str, str], Any] = OrderedDict()
         self.agents: dict[str, Agent] = {}
+
+    def _env(self, key: tuple[str, str]):
+        if key in self.envs:
+            self.envs.move_to_end(key)
+        else:
+            self.envs[key] = self.make_env(*key, self.settings)
+            while len(self.envs) > MAX_WORKER_ENVS:
+                _, old = self.envs.popitem(last=False)
+                getattr(old, "close", lambda: None)()
+        return self.envs[key]
 
     def __call__(self, job: Job) -> dict:
         spec = POLICIES.get(job.policy)
         obs_mode = spec.obs_mode if spec else "raw"
         key = (job.task, obs_mode)
         try:
-            if key not in self.envs:
-                self.envs[key] = self.make_env(job.task, obs_mode, self.settings)
+            env = self._env(key)
             if job.policy not in self.agents:
                 self.agents[job.policy] = self.make_agent(job.policy)
-            return run_episode(self.envs[key], self.agents[job.policy], job, self.settings.record_dir)
+            return run_episode(env, self.agents[job.policy], job, self.settings.record_dir)
         except Exception as e:  # noqa: BLE001 - an env that fails on one instance must not end the table
             print(f"episode {job} failed in the env:\n{traceback.format_exc()}", file=sys.stderr)
             self.envs.pop(key, None)  # its state is unknown now: build it again for the next job

@@ -154,3 +154,23 @@ def test_record_writes_one_video_per_episode(tmp_path):
     import imageio
 
     assert len(imageio.mimread(video)) == row["steps"] + 1  # the reset frame and one per step
+
+
+def test_worker_keeps_a_bounded_number_of_envs_and_closes_the_rest():
+    made, closed = [], []
+
+    class Tracked(FakeEnv):
+        def close(self):
+            closed.append(self.task)
+
+    def make(task, obs_mode, settings):
+        made.append((task, obs_mode))
+        return Tracked(task)
+
+    worker = ev._Worker(ev.EnvSettings(), make, fake_agent)
+    tasks = [f"T{i}" for i in range(ev.MAX_WORKER_ENVS + 3)]
+    for task in tasks + tasks[-2:]:  # the last two again: still cached, not rebuilt
+        row = worker(ev.Job("always", task, "c", "x", "j", 0))
+        assert row["success"]
+    assert len(made) == len(tasks) and len(worker.envs) == ev.MAX_WORKER_ENVS
+    assert closed == tasks[:3]  # least recently used first

@@ -2,6 +2,7 @@
 
     python -m agents.rl.baselines --steps 100000 --seed 0            # all six, one after another
     python -m agents.rl.baselines --algos tqc --obs raw_jp --steps 20000
+    python -m agents.rl.baselines --publish-only                     # export + plot what exists
 
 Each configuration lives in `runs/{algo}__{obs}__{seed}__{time}/`; a later call finds that folder
 and resumes it up to the new `--steps` (checkpoints are atomic, so a killed sweep loses at most
@@ -13,6 +14,8 @@ had is in its checkpoint (`frames`, `updates`) and log, so the table can say how
 from __future__ import annotations
 
 import dataclasses
+import json
+import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -37,7 +40,9 @@ class SweepConfig:
     export_dir: Path = EXPORT_DIR
     """Where the evaluator's `{algo}__{obs}.pt` policies go."""
     plot_dir: Path = PLOT_DIR
-    """Where the learning curves `<run>.png` go."""
+    """Where the learning curves `<run>.png`, the runs' logs `<run>.jsonl` and `summary.png` go."""
+    publish_only: bool = False
+    """Train nothing: export, copy the logs and plot the existing runs (e.g. after killing a sweep)."""
 
 
 def existing_run(root: Path, algo: str, obs: str, seed: int) -> Path | None:
@@ -77,24 +82,67 @@ def plot_learning_curve(run_dir: Path, out: Path) -> Path:
     return out
 
 
-def main(sweep: SweepConfig) -> None:
-    import train_rl
+def plot_summary(logs: dict[str, Path], out: Path) -> Path:
+    """One panel per metric, one line per configuration: held-out eval return and the exploring
+    policy's episode return against env steps, from the runs' logs (`{config: log.jsonl}`)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
+    for name, log in sorted(logs.items()):
+        records = [json.loads(line) for line in log.read_text().splitlines() if line.strip()]
+        for ax, key in zip(axes, ("eval/return", "train/episode_reward")):
+            pts = [(r["step"], r[key]) for r in records if key in r]
+            if pts:
+                ax.plot(*zip(*pts), marker="." if key.startswith("eval") else None, label=name)
+    axes[0].set(xlabel="env steps", ylabel="return", title="held-out eval (deterministic)")
+    axes[1].set(xlabel="env steps", ylabel="return", title="training episodes (exploring)")
+    axes[1].legend(loc="upper left", fontsize=7)
+    fig.tight_layout()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=120)
+    plt.close(fig)
+    return out
+
+
+def publish(run: Path, algo: str, obs: str, sweep: SweepConfig) -> Path:
+    """Export the run's policy for the evaluator, keep a copy of its log beside its plot, plot it."""
     from agents.rl.policy import export_policy
 
+    export_policy(run, sweep.export_dir / f"{algo}__{obs}.pt")
+    log = sweep.plot_dir / f"{run.name}.jsonl"
+    log.parent.mkdir(parents=True, exist_ok=True)
+    shutil.copyfile(run / "log.jsonl", log)
+    plot_learning_curve(run, sweep.plot_dir / f"{run.name}.png")
+    return log
+
+
+def main(sweep: SweepConfig) -> None:
+    import train_rl
+
     root = Path(sweep.base.log.root)
+    logs = {}
     for algo in sweep.algos:
         for obs in sweep.obs:
             run = existing_run(root, algo, obs, sweep.seed)
-            cfg = dataclasses.replace(sweep.base, algo=algo, obs=obs, steps=sweep.steps, seed=sweep.seed,
-                                      resume=str(run) if run is not None else None)
-            try:
-                train_rl.main(cfg)
-            except SystemExit as done:  # already trained to --steps: just export and plot
-                print(done)
-            run = existing_run(root, algo, obs, sweep.seed)
+            if not sweep.publish_only:
+                cfg = dataclasses.replace(sweep.base, algo=algo, obs=obs, steps=sweep.steps, seed=sweep.seed,
+                                          resume=str(run) if run is not None else None)
+                try:
+                    train_rl.main(cfg)
+                except SystemExit as done:  # already trained to --steps: just export and plot
+                    print(done)
+                run = existing_run(root, algo, obs, sweep.seed)
             if run is not None:
-                export_policy(run, sweep.export_dir / f"{algo}__{obs}.pt")
-                plot_learning_curve(run, sweep.plot_dir / f"{run.name}.png")
+                logs[f"{algo}/{obs}"] = publish(run, algo, obs, sweep)
+    # Every published run's curve, including those of other sweeps (one per configuration).
+    for log in sweep.plot_dir.glob("*__*__*__*.jsonl"):
+        algo, obs = log.name.split("__")[:2]
+        logs.setdefault(f"{algo}/{obs}", log)
+    if logs:
+        plot_summary(logs, sweep.plot_dir / "summary.png")
 
 
 if __name__ == "__main__":

@@ -32,6 +32,9 @@ PROTRUSION_DEPTH_M = 0.012
 """Points within this of the part's most protruding point (along the opening direction) form the protrusion."""
 HANDLE_MAX_FRACTION = 0.6
 """A protrusion narrower than this fraction of the part (in its wider in-plane extent) is a handle."""
+MIN_GRIP_POINTS = 2
+"""Points a protrusion needs to be pinched: two give its position and the line it runs along. In the
+env's 2048-point clouds a 15 cm lever on a 1.6 m door gets 2-3 points, and a small knob none."""
 MAX_PINCH_WIDTH_M = 0.06
 """The Panda's fingers open 8 cm; a handle must be narrower than this across its short side."""
 PART_SAMPLES = 16384
@@ -235,7 +238,7 @@ def _protrusions(points: np.ndarray, kin: KinematicModel, outward: np.ndarray) -
     for region in _with_rim(points, kin):
         h = region @ outward
         top = region[h >= h.max() - PROTRUSION_DEPTH_M]
-        if len(top) < 4:
+        if len(top) < MIN_GRIP_POINTS:
             continue
         _, _, top_ext = _in_plane_axes(top, outward)
         if top_ext[0] < HANDLE_MAX_FRACTION * part_ext.max() or top_ext[1] < HANDLE_MAX_FRACTION * part_ext.min():
@@ -276,7 +279,7 @@ def _pinches(region: np.ndarray, outward: np.ndarray, kin: KinematicModel,
     default the region) under its top, within [`MIN_FINGER_DEPTH_M`, `FINGER_DEPTH_M`]."""
     h = region @ outward
     top = region[h >= h.max() - PROTRUSION_DEPTH_M]
-    if len(top) < 4:
+    if len(top) < MIN_GRIP_POINTS:
         return []
     if _in_plane_axes(top, outward)[2].min() >= MAX_PINCH_WIDTH_M:
         # Too wide to pinch as a whole: the top may be several pieces (a wheel's hub and spokes).
@@ -329,7 +332,7 @@ def _hooks(region: np.ndarray, outward: np.ndarray, kin: KinematicModel,
     against the opening direction, the hand's thin side along that direction."""
     h = region @ outward
     top = region[h >= h.max() - PROTRUSION_DEPTH_M]
-    if len(top) < 4:
+    if len(top) < MIN_GRIP_POINTS:
         return []
     force = kin.force_direction(top.mean(0))
     force = force - (force @ outward) * outward

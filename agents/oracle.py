@@ -311,6 +311,11 @@ def _pinches(region: np.ndarray, outward: np.ndarray, kin: KinematicModel,
         for center in centers:
             found = _grip_top_and_thickness(region if support is None else support, center, outward, closing, grip)
             if found is None:
+                # Nothing observed between the pads there (a sparsely sampled grip, its points
+                # farther apart than the pads are wide): centre on its nearest observed point.
+                center = top[np.argmin(np.linalg.norm(top - center, axis=1))]
+                found = _grip_top_and_thickness(region if support is None else support, center, outward, closing, grip)
+            if found is None:
                 continue
             top_h, thickness = found
             grasp = np.eye(4)

@@ -423,10 +423,13 @@ def ground_grasp(points: np.ndarray, kin: KinematicModel, front: np.ndarray | No
     best, best_key = None, None
     for index, (rank, g) in enumerate(candidates):
         hits, grasp = _least_obstructed_depth(g.grasp, blockers, sweep, closed=g.mode == "hook")
-        if hits <= COLLISION_TOLERANCE:  # free: at its planned depth beats backed off; then kind, order
-            key = (0, grasp is not g.grasp, rank, index)
+        # No leverage: a pinch within a finger pad's width of a revolute axis (a faucet's hub) cannot
+        # turn the part. (Preferring leverage more broadly moved door grasps off their handles.)
+        lever = int(kin.joint_type == "revolute" and kin.radius(grasp[:3, 3]) < 2 * FINGER_PAD_HALF_WIDTH_M)
+        if hits <= COLLISION_TOLERANCE:  # free: at its planned depth beats backed off; then kind, leverage, order
+            key = (0, grasp is not g.grasp, rank, lever, index)
         else:
-            key = (1, hits, rank, index)
+            key = (1, hits, rank, lever, index)
         if best_key is None or key < best_key:
             best, best_key = GroundedGrasp(grasp, g.mode, g.region, g.kind), key
     return best

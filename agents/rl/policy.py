@@ -43,16 +43,16 @@ def export_policy(run_dir: str | Path, out: str | Path) -> Path:
     elapsed = [r["time/elapsed_s"] for r in read_log(checkpoint.parent) if "time/elapsed_s" in r]
     out.with_suffix(".json").write_text(json.dumps({
         "frames": state["frames"], "updates": state["updates"], "seed": cfg["seed"],
-        "wall_s": round(sum(_segments(elapsed)), 1), "run": checkpoint.parent.name,
+        "wall_s": round(sum(_segment_ends(elapsed)), 1), "run": checkpoint.parent.name,
         "command": f"python train_rl.py --algo {cfg['algo']} --obs {cfg['obs']} --steps {state['frames']} "
                    f"--seed {cfg['seed']}"}, indent=2))
     return out
 
 
-def _segments(elapsed: list[float]) -> list[float]:
-    """The wall time of each (resumed) training segment from a log's running `time/elapsed_s`."""
-    ends = [a for a, b in zip(elapsed, elapsed[1:]) if b < a] + elapsed[-1:]
-    return ends
+def _segment_ends(elapsed: list[float]) -> list[float]:
+    """The wall time of each training segment (a run and its resumes), from a log's running
+    `time/elapsed_s`, which restarts at every resume."""
+    return [a for a, b in zip(elapsed, elapsed[1:]) if b < a] + elapsed[-1:]
 
 
 class RLAgent:

@@ -53,7 +53,19 @@ def train(cfg: SB3Config, env=None, learning_starts: int = 1000, batch_size: int
     """Train and save SB3's SAC on `env` (default: the 17 tasks' `raw_jp` train split, clouds dropped)."""
     import torch
     from stable_baselines3 import SAC
-    from stable_baselines3.common.callbacks import ProgressBarCallback
+    from stable_baselines3.common.callbacks import BaseCallback
+    from tqdm import tqdm
+
+    class Progress(BaseCallback):  # SB3's own bar needs `rich`, which is not a dependency
+        def _on_training_start(self):
+            self.bar = tqdm(total=cfg.steps, unit="step", desc="sb3-sac/raw_jp", dynamic_ncols=True)
+
+        def _on_step(self) -> bool:
+            self.bar.update(1)
+            return True
+
+        def _on_training_end(self):
+            self.bar.close()
 
     from agents.rl.config import EnvConfig, TrainConfig
     from agents.rl.factories import make_gym_env
@@ -65,7 +77,7 @@ def train(cfg: SB3Config, env=None, learning_starts: int = 1000, batch_size: int
     model = SAC("MultiInputPolicy", env, learning_rate=3e-4, buffer_size=200_000, learning_starts=learning_starts,
                 batch_size=batch_size, gamma=0.99, policy_kwargs=dict(net_arch=[256, 256]), seed=cfg.seed, verbose=0)
     start = time.perf_counter()
-    model.learn(cfg.steps, callback=ProgressBarCallback() if _has_rich_tqdm() else None)
+    model.learn(cfg.steps, callback=Progress())
     wall = time.perf_counter() - start
     cfg.out.parent.mkdir(parents=True, exist_ok=True)
     tmp = cfg.out.with_suffix(".tmp.zip")
@@ -76,15 +88,6 @@ def train(cfg: SB3Config, env=None, learning_starts: int = 1000, batch_size: int
         "command": f"python -m agents.rl.sb3_reference --steps {cfg.steps} --seed {cfg.seed}"}, indent=2))
     env.close()
     return cfg.out
-
-
-def _has_rich_tqdm() -> bool:
-    try:
-        import rich  # noqa: F401
-        import tqdm  # noqa: F401
-    except ImportError:
-        return False
-    return True
 
 
 class SB3Agent:

@@ -78,12 +78,12 @@ def main(cfg: EvalConfig) -> dict:
     except ValueError as e:
         raise SystemExit(str(e)) from None
 
-    not_available = {p.name: f"not trained (`{p.train_command}`)" for p in policies if not p.available()}
+    not_available = {p.name: p.unavailable_reason() for p in policies if not p.available()}
     if not cfg.table and not_available:
-        missing = [p for p in policies if not p.available()]
         raise SystemExit("\n".join(
             f"policy {p.name}: checkpoint {p.checkpoint} is missing; train it with `{p.train_command}`"
-            for p in missing))
+            if (p.checkpoint is not None and not p.checkpoint.exists()) else f"policy {p.name}: {p.unavailable_reason()}"
+            for p in policies if not p.available()))
     runnable = [p for p in policies if p.available()]
 
     dataset_dir = str(cfg.dataset_dir) if cfg.dataset_dir else None

@@ -11,6 +11,7 @@ Flow: `plan_jobs` lists (policy, instance, seed) jobs -> `run_jobs` runs them in
 from __future__ import annotations
 
 import importlib
+import importlib.util
 import json
 import math
 import multiprocessing as mp
@@ -60,9 +61,19 @@ class PolicySpec:
     """File the policy loads; missing -> the policy is 'not trained'."""
     train_command: str | None = None
     """The command that produces `checkpoint`."""
+    requires: tuple[str, str] | None = None
+    """(module, install hint) of an optional dependency the policy needs."""
+
+    def unavailable_reason(self) -> str | None:
+        """Why the policy cannot run here (its checkpoint is missing, or an optional dependency), or None."""
+        if self.requires is not None and importlib.util.find_spec(self.requires[0]) is None:
+            return f"needs {self.requires[0]} (`{self.requires[1]}`)"
+        if self.checkpoint is not None and not self.checkpoint.exists():
+            return f"not trained (`{self.train_command}`)"
+        return None
 
     def available(self) -> bool:
-        return self.checkpoint is None or self.checkpoint.exists()
+        return self.unavailable_reason() is None
 
     def training_budget(self) -> dict | None:
         """What training the checkpoint had (`frames`, `updates`, `wall_s`, `command`...), from the JSON
@@ -99,7 +110,7 @@ POLICIES: dict[str, PolicySpec] = {
         "sb3-sac/raw_jp", "raw_jp", "agents.rl.sb3_reference:SB3Agent",
         kwargs=(("checkpoint", CHECKPOINT_DIR / "rl" / "sb3-sac__raw_jp.zip"),),
         checkpoint=CHECKPOINT_DIR / "rl" / "sb3-sac__raw_jp.zip",
-        train_command="python -m agents.rl.sb3_reference"),
+        train_command="python -m agents.rl.sb3_reference", requires=("stable_baselines3", "pip install -e '.[sb3]'")),
 }
 TABLE_POLICIES = tuple(POLICIES)
 

@@ -30,7 +30,7 @@ def _status(policy: str, result: dict) -> str:
     if note:
         return note
     if spec is not None and not spec.available():
-        return f"not trained (`{spec.train_command}`)"
+        return spec.unavailable_reason()
     return "not run"
 
 

@@ -1,5 +1,6 @@
 """`evaluate.py` end to end on two tasks, and its refusals of bad flags."""
 
+import dataclasses
 import json
 import subprocess
 import sys
@@ -37,11 +38,28 @@ def test_oracle_and_aotnet_end_to_end(tmp_path):
 @pytest.mark.parametrize("flags, message", [
     (dict(policies="oracle,alphago"), "valid policies"),
     (dict(tasks="OpenTheFridge"), "valid tasks"),
-    (dict(policies="tqc/raw_jp"), "python train_rl.py --algo tqc --obs raw_jp"),
 ])
 def test_bad_flags_are_refused(flags, message, capsys):
     with pytest.raises(SystemExit, match=message):
         evaluate.main(evaluate.EvalConfig(**flags))
+
+
+def test_a_missing_checkpoint_names_the_command_that_trains_it(tmp_path, monkeypatch):
+    from agents import evaluation as ev
+
+    spec = ev.POLICIES["tqc/raw_jp"]
+    monkeypatch.setitem(ev.POLICIES, spec.name, dataclasses.replace(spec, checkpoint=tmp_path / "none.pt"))
+    with pytest.raises(SystemExit, match="python train_rl.py --algo tqc --obs raw_jp"):
+        evaluate.main(evaluate.EvalConfig(policies="tqc/raw_jp"))
+
+
+def test_a_missing_optional_dependency_is_named_with_its_install(monkeypatch):
+    from agents import evaluation as ev
+
+    spec = ev.POLICIES["sb3-sac/raw_jp"]
+    monkeypatch.setitem(ev.POLICIES, spec.name, dataclasses.replace(spec, requires=("no_such_module", "pip install it")))
+    with pytest.raises(SystemExit, match="pip install it"):
+        evaluate.main(evaluate.EvalConfig(policies="sb3-sac/raw_jp"))
 
 
 def test_empty_dataset_dir_is_refused(tmp_path):

@@ -47,6 +47,7 @@ def sb3() -> list[float]:
     import gymnasium as gym
     import torch
     from stable_baselines3 import SAC
+    from stable_baselines3.common.logger import Logger
 
     sys.path.insert(0, str(REPO / "tests"))
     import rl_standin_env
@@ -57,6 +58,7 @@ def sb3() -> list[float]:
     env = drop_clouds(gym.make(rl_standin_env.ENV_ID, obs_mode="raw_jp"))
     held_out = drop_clouds(gym.make(rl_standin_env.ENV_ID, obs_mode="raw_jp"))
     model = SAC("MultiInputPolicy", env, batch_size=256, learning_starts=1000, seed=SEED, verbose=0)
+    model.set_logger(Logger(None, []))  # SB3's default logger makes a folder in /tmp per run
     rates = []
     for _ in range(STEPS // EVERY):
         model.learn(EVERY, reset_num_timesteps=False)

@@ -53,6 +53,7 @@ def train(cfg: SB3Config, env=None, learning_starts: int = 1000, batch_size: int
     """Train and save SB3's SAC on `env` (default: the 17 tasks' `raw_jp` train split, clouds dropped)."""
     import torch
     from stable_baselines3 import SAC
+    from stable_baselines3.common.logger import Logger
     from stable_baselines3.common.callbacks import BaseCallback
     from tqdm import tqdm
 
@@ -76,6 +77,7 @@ def train(cfg: SB3Config, env=None, learning_starts: int = 1000, batch_size: int
     env.reset(seed=cfg.seed)
     model = SAC("MultiInputPolicy", env, learning_rate=3e-4, buffer_size=200_000, learning_starts=learning_starts,
                 batch_size=batch_size, gamma=0.99, policy_kwargs=dict(net_arch=[256, 256]), seed=cfg.seed, verbose=0)
+    model.set_logger(Logger(None, []))  # SB3's default logger makes a folder in /tmp per run
     start = time.perf_counter()
     model.learn(cfg.steps, callback=Progress())
     wall = time.perf_counter() - start

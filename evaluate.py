@@ -82,8 +82,8 @@ def main(cfg: EvalConfig) -> dict:
     if not cfg.table and not_available:
         raise SystemExit("\n".join(
             f"policy {p.name}: checkpoint {p.checkpoint} is missing; train it with `{p.train_command}`"
-            if (p.checkpoint is not None and not p.checkpoint.exists()) else f"policy {p.name}: {p.unavailable_reason()}"
-            for p in policies if not p.available()))
+            if not_available[p.name].startswith("not trained") else f"policy {p.name}: {not_available[p.name]}"
+            for p in policies if p.name in not_available))
     runnable = [p for p in policies if p.available()]
 
     dataset_dir = str(cfg.dataset_dir) if cfg.dataset_dir else None

@@ -53,11 +53,13 @@ def test_a_missing_checkpoint_names_the_command_that_trains_it(tmp_path, monkeyp
         evaluate.main(evaluate.EvalConfig(policies="tqc/raw_jp"))
 
 
-def test_a_missing_optional_dependency_is_named_with_its_install(monkeypatch):
+def test_a_missing_optional_dependency_is_named_with_its_install(tmp_path, monkeypatch):
     from agents import evaluation as ev
 
     spec = ev.POLICIES["sb3-sac/raw_jp"]
-    monkeypatch.setitem(ev.POLICIES, spec.name, dataclasses.replace(spec, requires=("no_such_module", "pip install it")))
+    (tmp_path / "sb3.zip").touch()  # the checkpoint is there; the library is not
+    monkeypatch.setitem(ev.POLICIES, spec.name, dataclasses.replace(
+        spec, checkpoint=tmp_path / "sb3.zip", requires=("no_such_module", "pip install it")))
     with pytest.raises(SystemExit, match="pip install it"):
         evaluate.main(evaluate.EvalConfig(policies="sb3-sac/raw_jp"))
 

@@ -288,6 +288,8 @@ def _pinches(region: np.ndarray, outward: np.ndarray, kin: KinematicModel,
             return [p for piece in pieces for p in _pinches(piece, outward, kin, region if support is None else support)]
         return []
     long_axis, short_axis, _ = _in_plane_axes(top, outward)
+    # Sampled sparser than the finger pads are wide, along the grip's length (its points' median gap).
+    sparse = float(np.median(np.diff(np.sort(top @ long_axis)))) > 2 * FINGER_PAD_HALF_WIDTH_M
     closings = [short_axis, long_axis]
     level = np.cross(outward, [0.0, 0.0, 1.0])  # a level closing keeps the hand's wide side off the ground
     if np.linalg.norm(level) > 0.5:
@@ -310,9 +312,10 @@ def _pinches(region: np.ndarray, outward: np.ndarray, kin: KinematicModel,
                 centers += ends
         for center in centers:
             found = _grip_top_and_thickness(region if support is None else support, center, outward, closing, grip)
-            if found is None:
-                # Nothing observed between the pads there (a sparsely sampled grip, its points
-                # farther apart than the pads are wide): centre on its nearest observed point.
+            if found is None and sparse:
+                # Nothing observed between the pads there because the grip's points lie farther
+                # apart than the pads are wide: centre on its nearest observed point. (On a densely
+                # sampled grip an empty window is a real gap, and the pinch is dropped.)
                 center = top[np.argmin(np.linalg.norm(top - center, axis=1))]
                 found = _grip_top_and_thickness(region if support is None else support, center, outward, closing, grip)
             if found is None:

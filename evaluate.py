@@ -55,6 +55,10 @@ class EvalConfig:
     """Folder for one mp4 per episode from a ManiSkill render camera."""
     seed: int = 0
     """Base seed: task episode k uses seed + k, for every policy alike."""
+    merge_into: Path | None = None
+    """An earlier result JSON (e.g. results/eval.json): replace its rows of `--policies` by this run's
+    (same tasks, episodes, split and seed, checked) and re-render it, instead of writing a new file.
+    For re-measuring one policy without rerunning the whole table."""
 
 
 def _git_commit() -> str:
@@ -124,14 +128,36 @@ def main(cfg: EvalConfig) -> dict:
         "episodes": rows,
         "summary": ev.summarize(rows),
     }
-    out = cfg.out or (ROOT / "results" / "eval.json" if cfg.table
-                      else ROOT / "runs" / "eval" / time.strftime("%Y%m%d-%H%M%S.json"))
+    if cfg.merge_into is not None:
+        result, out = _merge(result, Path(cfg.merge_into)), Path(cfg.merge_into)
+    else:
+        out = cfg.out or (ROOT / "results" / "eval.json" if cfg.table
+                          else ROOT / "runs" / "eval" / time.strftime("%Y%m%d-%H%M%S.json"))
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(result, indent=1))
-    report.render_all(out, readme=ROOT / "README.md" if cfg.table else None)
+    table = cfg.table or (cfg.merge_into is not None and result["config"].get("table"))
+    report.render_all(out, readme=ROOT / "README.md" if table else None)
     print(report.summary_table(result))
     print(f"\nwrote {out} and its table and plot beside it in {wall:.0f} s")
     return result
+
+
+def _merge(new: dict, path: Path) -> dict:
+    """`path`'s result with the rows of `new`'s policies replaced by `new`'s; the merge is logged in
+    `meta.merges`."""
+    old = json.loads(path.read_text())
+    for key in ("split", "asset_source", "episodes", "seed", "dataset_dir"):
+        if old["config"].get(key) != new["config"].get(key):
+            raise SystemExit(f"--merge-into {path}: its {key} is {old['config'].get(key)!r}, this run's "
+                             f"{new['config'].get(key)!r}; rerun with the same flags")
+    policies = {r["policy"] for r in new["episodes"]}
+    rows = [r for r in old["episodes"] if r["policy"] not in policies] + new["episodes"]
+    old["episodes"] = rows
+    old["summary"] = ev.summarize(rows)
+    old["training"] = {**old.get("training", {}), **new["training"]}
+    old["not_available"] = {k: v for k, v in old.get("not_available", {}).items() if k not in policies}
+    old["meta"].setdefault("merges", []).append(new["meta"] | {"policies": sorted(policies)})
+    return old
 
 
 if __name__ == "__main__":

@@ -174,3 +174,21 @@ def test_worker_keeps_a_bounded_number_of_envs_and_closes_the_rest():
         assert row["success"]
     assert len(made) == len(tasks) and len(worker.envs) == ev.MAX_WORKER_ENVS
     assert closed == tasks[:3]  # least recently used first
+
+
+def test_the_published_table_renders_all_its_files(tmp_path):
+    # The render that `evaluate.py --table` ends with: table, plot, README block, results/README.md.
+    from agents import report
+
+    jobs = ev.plan_jobs([ev.PolicySpec("always", "raw", "x:y"), ev.PolicySpec("never", "raw", "x:y")],
+                        ["OpenDoor"], {"OpenDoor": [_inst("OpenDoor", 0)]}, episodes=2, seed=0)
+    rows = ev.run_jobs(jobs, ev.EnvSettings(), workers=1, make_env=fake_env, make_agent=fake_agent, progress=False)
+    result = {"config": {"split": "test", "asset_source": "procedural", "episodes": 2, "seed": 0},
+              "meta": {}, "episodes": rows, "summary": ev.summarize(rows)}
+    (tmp_path / "eval.json").write_text(__import__("json").dumps(result))
+    readme = tmp_path / "repo_README.md"
+    readme.write_text(f"intro\n{report.README_BEGIN}\nold\n{report.README_END}\nrest\n")
+    report.render_all(tmp_path / "eval.json", readme=readme)
+    assert "| always | 100.0" in readme.read_text() and "old" not in readme.read_text()
+    assert "checkpoints/rl/{algo}__{obs}.pt" in (tmp_path / "README.md").read_text()  # results/README.md
+    assert (tmp_path / "table.md").exists() and (tmp_path / "success_by_task.png").stat().st_size > 0

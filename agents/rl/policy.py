@@ -63,7 +63,11 @@ class RLAgent:
         obs_spec = Composite({k: Unbounded(tuple(s)) for k, s in observation_shapes.items()})
         low, high = (torch.tensor(b, dtype=torch.float32) for b in action_bounds)
         self.actor, _ = make_actor_critic_from_specs(cfg, obs_spec, Bounded(low, high, low.shape))
-        self.actor.load_state_dict(actor_state)
+        # torchrl's parameter TensorDicts also hold non-persistent buffers (the cloud encoder's
+        # fingerprint, rebuilt from its seed); the actor does not expect them back. Missing keys
+        # still fail.
+        expected = self.actor.state_dict().keys()
+        self.actor.load_state_dict({k: v for k, v in actor_state.items() if k in expected})
         self.actor.eval()
         vectors, clouds = policy_keys(obs_spec)
         self.keys = vectors + clouds

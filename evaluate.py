@@ -124,7 +124,7 @@ def main(cfg: EvalConfig) -> dict:
             "date": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
         },
         "not_available": not_available,
-        "training": {p.name: p.training_budget() for p in runnable if p.training_budget() is not None},
+        "training": {p.name: b for p in runnable if (b := p.training_budget()) is not None},
         "episodes": rows,
         "summary": ev.summarize(rows),
     }

@@ -147,7 +147,6 @@ class AOTEnv(BaseEnv):
     """
 
     SUPPORTED_ROBOTS = ["floating_panda_gripper"]
-
     SUPPORTED_OBS_MODES = ("none",)
     SUPPORTED_REWARD_MODES = ("normalized_dense", "dense", "sparse", "none")
 

@@ -51,6 +51,13 @@ def existing_run(root: Path, algo: str, obs: str, seed: int) -> Path | None:
     return runs[-1] if runs else None
 
 
+def _plot_series(ax, records: list[dict], key: str, label: str) -> None:
+    """One log key against env steps (points for the sparse evaluations), if the log has it."""
+    pts = [(r["step"], r[key]) for r in records if key in r]
+    if pts:
+        ax.plot(*zip(*pts), marker="." if key.startswith("eval") else None, label=label)
+
+
 def plot_learning_curve(run_dir: Path, out: Path) -> Path:
     """Success rate (train and held-out eval) and episode return against env steps, from the run's
     `log.jsonl`: the return shows learning while success is still rare."""
@@ -64,15 +71,11 @@ def plot_learning_curve(run_dir: Path, out: Path) -> Path:
     records = read_log(run_dir)
     fig, (ax, ax_ret) = plt.subplots(1, 2, figsize=(9, 3.2))
     for key, label in (("train/success", "train (exploring)"), ("eval/success_rate", "eval (held-out)")):
-        pts = [(r["step"], r[key]) for r in records if key in r]
-        if pts:
-            ax.plot(*zip(*pts), marker="." if key.startswith("eval") else None, label=label)
+        _plot_series(ax, records, key, label)
     ax.set(xlabel="env steps", ylabel="success rate", ylim=(-0.02, 1.02), title=run_dir.name)
     ax.legend(loc="upper left")
     for key, label in (("train/episode_reward", "train (exploring)"), ("eval/return", "eval (held-out)")):
-        pts = [(r["step"], r[key]) for r in records if key in r]
-        if pts:
-            ax_ret.plot(*zip(*pts), marker="." if key.startswith("eval") else None, label=label)
+        _plot_series(ax_ret, records, key, label)
     ax_ret.set(xlabel="env steps", ylabel="episode return (dense reward)", title="return")
     ax_ret.legend(loc="upper left")
     fig.tight_layout()
@@ -94,9 +97,7 @@ def plot_summary(logs: dict[str, Path], out: Path) -> Path:
     for name, log in sorted(logs.items()):
         records = [json.loads(line) for line in log.read_text().splitlines() if line.strip()]
         for ax, key in zip(axes, ("eval/return", "train/episode_reward")):
-            pts = [(r["step"], r[key]) for r in records if key in r]
-            if pts:
-                ax.plot(*zip(*pts), marker="." if key.startswith("eval") else None, label=name)
+            _plot_series(ax, records, key, name)
     axes[0].set(xlabel="env steps", ylabel="return", title="held-out eval (deterministic)")
     axes[1].set(xlabel="env steps", ylabel="return", title="training episodes (exploring)")
     axes[1].legend(loc="upper left", fontsize=7)

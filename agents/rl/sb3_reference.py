@@ -53,9 +53,12 @@ def train(cfg: SB3Config, env=None, learning_starts: int = 1000, batch_size: int
     """Train and save SB3's SAC on `env` (default: the 17 tasks' `raw_jp` train split, clouds dropped)."""
     import torch
     from stable_baselines3 import SAC
-    from stable_baselines3.common.logger import Logger
     from stable_baselines3.common.callbacks import BaseCallback
+    from stable_baselines3.common.logger import Logger
     from tqdm import tqdm
+
+    from agents.rl.config import EnvConfig, TrainConfig
+    from agents.rl.factories import make_gym_env
 
     class Progress(BaseCallback):  # SB3's own bar needs `rich`, which is not a dependency
         def _on_training_start(self):
@@ -67,9 +70,6 @@ def train(cfg: SB3Config, env=None, learning_starts: int = 1000, batch_size: int
 
         def _on_training_end(self):
             self.bar.close()
-
-    from agents.rl.config import EnvConfig, TrainConfig
-    from agents.rl.factories import make_gym_env
 
     torch.set_num_threads(cfg.torch_threads)
     if env is None:

@@ -356,9 +356,9 @@ def _init_worker(settings, make_env, make_agent):
     _WORKER = _Worker(settings, make_env, make_agent)
 
 
-def _run_in_worker(job: Job) -> dict:
+def _run_in_worker(group: list[Job]) -> list[dict]:
     assert _WORKER is not None
-    return _WORKER(job)
+    return [_WORKER(job) for job in group]
 
 
 def run_jobs(
@@ -379,23 +379,31 @@ def run_jobs(
         p: tqdm(total=n, desc=f"{p:<11}", unit="ep", position=i, disable=not progress, leave=True)
         for i, (p, n) in enumerate(per_policy.items())
     }
-    # Jobs are grouped by (task, policy) so a worker reuses its env and agent.
-    order = sorted(range(len(jobs)), key=lambda i: (jobs[i].task, jobs[i].policy, jobs[i].seed))
+    # Every policy's run of one episode (instance and seed) goes to the same worker, task by task: the
+    # worker reuses its envs and agents, and the policies that read AOTNet's perception (aotnet and
+    # the */aot rows) share one computation of it (`perceive`'s memo).
+    by_episode: dict[tuple, list[int]] = defaultdict(list)
+    for i, j in enumerate(jobs):
+        by_episode[(j.task, j.object_id, j.joint, j.seed)].append(i)
+    groups = [by_episode[k] for k in sorted(by_episode)]
     rows: list[dict | None] = [None] * len(jobs)
+
+    def collect(group: list[int], group_rows: list[dict]) -> None:
+        for i, row in zip(group, group_rows):
+            rows[i] = row
+            bars[jobs[i].policy].update()
+
     try:
         if workers <= 1:
             worker = _Worker(settings, make_env, make_agent)
-            results = ((i, worker(jobs[i])) for i in order)
-            for i, row in results:
-                rows[i] = row
-                bars[jobs[i].policy].update()
+            for group in groups:
+                collect(group, [worker(jobs[i]) for i in group])
         else:
             ctx = mp.get_context("spawn")  # SAPIEN and torch do not survive fork safely
             with ctx.Pool(workers, _init_worker, (settings, make_env, make_agent)) as pool:
-                ordered = [jobs[i] for i in order]
-                for i, row in zip(order, pool.imap(_run_in_worker, ordered, chunksize=1)):
-                    rows[i] = row
-                    bars[jobs[i].policy].update()
+                job_groups = [[jobs[i] for i in group] for group in groups]
+                for group, group_rows in zip(groups, pool.imap(_run_in_worker, job_groups, chunksize=1)):
+                    collect(group, group_rows)
     finally:
         for b in bars.values():
             b.close()

@@ -199,8 +199,8 @@ def _latency(models, seed: int, repeats: int = 5) -> dict:
     floor = lambda: torch.cat([lo[:2] - 0.3 + (hi[:2] - lo[:2] + 0.6) * torch.rand(1024, 2, generator=g),  # noqa: E731
                                torch.full((1024, 1), float(lo[2]) - 0.02)], -1)
     initial, final = torch.cat([floor(), b.initial[0]]), torch.cat([floor(), b.final[0]])
-    perceive(initial, final, models)  # warm-up
-    times = [perceive(initial, final, models).latency_s for _ in range(repeats)]
+    perceive(initial, final, models, memo=False)  # warm-up
+    times = [perceive(initial, final, models, memo=False).latency_s for _ in range(repeats)]
     return {"points_per_cloud": int(initial.shape[0]), "latency_s_median": statistics.median(times),
             "torch_threads": PERCEPTION_THREADS, "load_average": os.getloadavg()[0]}
 

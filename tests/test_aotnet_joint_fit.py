@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 import torch
 
-from agents.aotnet.joint_fit import JointFit, fit_joint, trimmed_chamfer
+from agents.aotnet.joint_fit import JointFit, ViewDepth, fit_hidden_translation, fit_joint, trimmed_chamfer
 from agents.aotnet.segment import segment_moving
 
 EYE = np.array([-1.3, 0.5, 1.1])
@@ -145,6 +145,54 @@ def test_a_drawer_that_hides_its_own_front_is_fitted_backwards_as_a_slide():
     assert best.kind == "prismatic", fits
     assert float(best.axis[0]) < -math.cos(math.radians(15))
     assert best.amount == pytest.approx(0.3, rel=0.25)
+
+
+def test_with_the_camera_the_drawer_is_refitted_to_the_view_and_still_slides_out():
+    c0, c1, _, _ = _scene("drawer")
+    eye = torch.as_tensor(EYE, dtype=torch.float32)
+    seg = segment_moving(c0, c1, eye)
+    best, fits = fit_joint(c0[seg.initial_mask], c1[seg.final_mask], c0, eye=eye)
+    assert best.kind == "prismatic" and best.backward, fits
+    assert float(best.axis[0]) < -math.cos(math.radians(15))
+    assert best.amount == pytest.approx(0.3, rel=0.15)
+
+
+def _wall_and_box(seed=0):
+    """A wall the camera sees (x = 0, facing -x) and the visible faces of a box pulled 0.3 m out of it."""
+    g = torch.Generator().manual_seed(seed)
+
+    def plane(origin, u, v, n):
+        a, b = torch.rand(2, n, 1, generator=g)
+        return torch.tensor(origin) + a * torch.tensor(u) + b * torch.tensor(v)
+
+    wall = plane([0.0, -0.5, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0], 2000)
+    box = torch.cat([plane([-0.3, -0.2, 0.3], [0.0, 0.4, 0.0], [0.0, 0.0, 0.3], 300),  # front
+                     plane([-0.3, -0.2, 0.6], [0.3, 0.0, 0.0], [0.0, 0.4, 0.0], 600),  # top
+                     plane([-0.3, 0.2, 0.3], [0.3, 0.0, 0.0], [0.0, 0.0, 0.3], 600)])  # side
+    return wall, box, torch.as_tensor(EYE, dtype=torch.float32)
+
+
+def test_the_view_depth_tells_in_front_behind_and_off_the_seen_surface():
+    wall, _, eye = _wall_and_box()
+    view = ViewDepth.build(wall, eye)
+    points = torch.tensor([[-0.1, 0.0, 0.5], [0.1, 0.0, 0.5], [0.0, 0.0, 3.0]], requires_grad=True)
+    ahead, off = (x.detach() for x in view.gap(points))
+    assert float(ahead[0]) > 0.05 and float(ahead[1]) < -0.05  # in front of the wall, behind it
+    assert torch.isnan(ahead[2]) and float(off[2]) > 0.5 and float(off[0]) == 0.0  # far above: unseen
+    # Its gradient pushes a point in front of the wall deeper along its ray, away from the camera.
+    view.hidden_fit_cost(points[:1][None], contact=1.0).sum().backward()
+    ray = (points[0] - eye).detach()
+    assert float(-points.grad[0] @ ray) > 0 and float(points.grad[1].abs().sum()) == 0.0
+
+
+def test_the_hidden_translation_puts_the_box_back_flush_with_the_wall():
+    wall, box, eye = _wall_and_box()
+    direction, amount, _ = fit_hidden_translation(box, wall, eye)
+    assert float(direction[0]) < -0.8  # out of the wall, towards the camera side
+    moved_front_x = -0.3 - amount * float(direction[0])
+    # Back flush, neither proud nor buried, within the depth tolerance: the spacing of the wall's
+    # points (~3 cm here), which the fit spends to shorten the motion.
+    assert moved_front_x == pytest.approx(0.0, abs=0.06)
 
 
 def test_joint_fit_moves_are_invertible_and_reject_an_empty_final_part():

@@ -9,6 +9,12 @@ distances. The objective is a trimmed directed Chamfer distance (`trimmed_chamfe
   where its front was, so segmentation finds few initial points, `segment.py`), from its final points,
   moved back, to the whole initial cloud (where its front still is), ignoring the half that lands
   hidden inside the object (`HIDDEN_TRIM`).
+  That Chamfer still chooses the template, but it places a drawer badly: most of a drawer's visible
+  final surface (its inside, its sides) must land hidden inside the object, so the kept half holds
+  hidden points too, and a slide that parks them near some observed surface beats the true one
+  (measured on the table's drawers: 20-50 degree axis errors). With the camera position, the
+  prismatic motion is then re-fitted to the view instead (`fit_hidden_translation`): the shortest
+  translation back after which no part point lies in space the initial view saw as empty.
 
 Priors choose:
 - attachment (`ATTACH_WEIGHT`) and minimal motion (`ANGLE_WEIGHT`) rank the revolute starts: a part
@@ -17,7 +23,9 @@ Priors choose:
   (angle - pi) about an axis off the door lands its face on the same plane, and so do half-turns
   about axes through the door.
 - Occam (`fit_joint`): the templates compare by cost, and prismatic wins ties, since a revolute
-  joint of large radius can mimic a translation but not the reverse.
+  joint of large radius can mimic a translation but not the reverse. In the backward fit, which
+  ignores half the points, the revolute joint's two extra degrees of freedom (the pivot) buy a lower
+  cost on any part, so there it must beat the prismatic cost by a margin (`BACKWARD_REVOLUTE_MARGIN`).
 """
 
 from __future__ import annotations
@@ -43,10 +51,21 @@ ANGLE_WEIGHT = 0.02
 """Weight of the rotation angle (rad, against costs in part radii) in the same choice: the smaller
 motion wins among equally good fits, since the other symmetric flips of a flat part (about its
 normal or its in-plane axis across the hinge) compose with the true opening into half-turns."""
+TRANSLATION_WEIGHT = 0.02
+"""Weight of the translation's length (in part radii) in the prismatic fit's loss and choice: the
+smaller motion wins among equally good fits. The backward fit of a drawer lands its front on the
+object's front plane for any slide along that plane too (measured: 20-50 degree axis errors, the
+amount overshooting the true one by as much); the shortest such translation is the one along the
+plane's normal."""
 REVOLUTE_ANGLES = (0.3, 0.6, 1.2, 1.8)
 """Start angles (rad) of the revolute fit. Larger starts find the flat parts' symmetric flips (a
 rotation by about pi through the part that lands a door on its own final plane); larger true angles
 (a bucket handle's ~150 degrees) are reached by the descent."""
+BACKWARD_REVOLUTE_MARGIN = 0.75
+"""In the backward fit, revolute wins only below this fraction of the prismatic cost. Set on the
+procedural train split's 12 backward fits (revolute/prismatic cost ratios: drawers 0.55-1.39, 5 of 8
+under 1.0; a window 0.60, a bucket handle 0.94): 0.75 gets 10 of 12 right, 1.0 got 7. Drawers and
+doors overlap near 0.55-0.77, so a ratio alone cannot settle every case."""
 FIT_POINTS = 384
 """Points of each cloud used by the fit."""
 
@@ -153,30 +172,167 @@ def fit_motion(kind: str, source: Tensor, target: Tensor, trim: float,
     params = [vector.requires_grad_(True)] + ([pivot.requires_grad_(True)] if kind == "revolute" else [])
     opt = torch.optim.Adam(params, lr=lr)
     for _ in range(steps):
-        loss = trimmed_chamfer(move(kind, vector, pivot, source), target, trim).sum()
+        loss = trimmed_chamfer(move(kind, vector, pivot, source), target, trim)
+        if kind == "prismatic":
+            loss = loss + TRANSLATION_WEIGHT * vector.norm(dim=-1)
+        loss = loss.sum()
         opt.zero_grad()
         loss.backward()
         opt.step()
     with torch.no_grad():
         vector, pivot = vector.detach(), pivot.detach()
         cost = trimmed_chamfer(move(kind, vector, pivot, source), target, trim)
-        score = cost
         if kind == "revolute":
             axes = vector / vector.norm(dim=-1, keepdim=True).clamp_min(1e-9)
             score = (cost + ATTACH_WEIGHT * axis_distance(torch.cat([source, target]), pivot, axes)
                      + ANGLE_WEIGHT * vector.norm(dim=-1))
+        else:
+            score = cost + TRANSLATION_WEIGHT * vector.norm(dim=-1)
     return vector, pivot, cost, score
+
+
+HIDDEN_FIT_DISTANCES = (0.5, 1.0, 2.0, 3.0)
+"""Start distances of `fit_hidden_translation`, in part radii, along each principal and world axis."""
+HIDDEN_FIT_STEPS = 150
+"""Adam steps of `fit_hidden_translation` (60 left several drawers 10-25 degrees off; measured)."""
+HIDDEN_CONTACT = 0.2
+"""Fraction of the part's points that must touch the surface that hid it (`ViewDepth.hidden_fit_cost`)."""
+HIDDEN_FIT_TARGET_POINTS = 1024
+"""Points of the initial cloud that make its depth map (`ViewDepth`)."""
+
+
+@dataclass
+class ViewDepth:
+    """The surface a camera saw, as a depth map over perspective ray coordinates (`segment.view_coordinates`):
+    per cell the nearest depth seen within `ray_tolerance` of it, or inf where the view saw nothing,
+    and for every cell the centre of the nearest cell that saw something."""
+
+    eye: Tensor
+    forward: Tensor
+    origin: Tensor
+    """(2,) ray coordinates of cell (0, 0)'s corner."""
+    cell: float
+    depth: Tensor
+    """(X, Y) nearest depth seen (inf: nothing)."""
+    nearest_seen: Tensor
+    """(X, Y, 2) ray coordinates of the nearest cell's centre that saw something."""
+    depth_tolerance: float
+
+    @classmethod
+    def build(cls, surface: Tensor, eye: Tensor, k: int = 4, ray_factor: float = 2.0) -> "ViewDepth":
+        """From the view's points surface (S, 3) and camera position eye (3,). Rays match within
+        `ray_factor` times the median ray spacing to the k-th neighbour; the depth tolerance is the
+        points' k-th neighbour spacing (as in `segment.visibility`)."""
+        from scipy.ndimage import distance_transform_edt
+
+        from agents.aotnet.segment import view_coordinates
+
+        forward = surface.mean(0) - eye
+        forward = forward / forward.norm().clamp_min(1e-9)
+        rays, depth = view_coordinates(surface, eye, forward)
+        k = min(k + 1, len(surface))
+        tolerance = ray_factor * float(torch.cdist(rays, rays).topk(k, largest=False).values[:, -1].median())
+        depth_tol = float(torch.cdist(surface, surface).topk(k, largest=False).values[:, -1].median())
+        cell = max(tolerance / 2, 1e-6)
+        origin = rays.min(0).values - 2 * tolerance
+        size = ((rays.max(0).values + 2 * tolerance - origin) / cell).ceil().long() + 1
+        ij = ((rays - origin) / cell).floor().long()
+        flat = torch.full((int(size[0] * size[1]),), float("inf"))
+        flat.scatter_reduce_(0, ij[:, 0] * size[1] + ij[:, 1], depth, reduce="amin")
+        grid = flat.reshape(int(size[0]), int(size[1]))
+        reach = int(round(tolerance / cell))  # a min-filter over the matching radius
+        big = torch.where(torch.isfinite(grid), grid, torch.tensor(1e9))
+        grid = -torch.nn.functional.max_pool2d(-big[None, None], 2 * reach + 1, 1, reach)[0, 0]
+        grid = torch.where(grid >= 1e9, torch.tensor(float("inf")), grid)
+        _, index = distance_transform_edt(~torch.isfinite(grid).numpy(), return_indices=True)
+        nearest = origin + (torch.as_tensor(index, dtype=torch.float32).permute(1, 2, 0) + 0.5) * cell
+        return cls(eye, forward, origin, cell, grid, nearest, depth_tol)
+
+    def gap(self, points: Tensor) -> tuple[Tensor, Tensor]:
+        """How each of points (..., 3) lies against the seen surface along its ray (m): (in front, off),
+        both (...,). `in front`: seen depth minus the point's depth (negative behind the surface), nan on
+        a ray that saw nothing; `off`: for those, the offset from the nearest ray that saw something,
+        at the point's depth, else 0."""
+        from agents.aotnet.segment import view_coordinates
+
+        shape = points.shape[:-1]
+        rays, depth = view_coordinates(points.reshape(-1, 3), self.eye, self.forward)
+        with torch.no_grad():
+            ij = ((rays - self.origin) / self.cell).floor().long()
+            ij = torch.stack([ij[:, 0].clamp(0, self.depth.shape[0] - 1), ij[:, 1].clamp(0, self.depth.shape[1] - 1)], -1)
+            seen = self.depth[ij[:, 0], ij[:, 1]]
+            to = self.nearest_seen[ij[:, 0], ij[:, 1]]
+        hit = torch.isfinite(seen)
+        ahead = torch.where(hit, torch.where(hit, seen, depth) - depth, torch.tensor(float("nan")))
+        off = torch.where(hit, torch.zeros_like(depth), ((rays - to).pow(2).sum(-1).add(1e-12).sqrt() + self.cell) * depth)
+        return ahead.reshape(shape), off.reshape(shape)
+
+    def hidden_fit_cost(self, points: Tensor, contact: float) -> Tensor:
+        """(H,) the cost of a placement of a part's points (H, P, 3) that the view may have hidden: the
+        mean of how far they lie in front of the seen surface (beyond `depth_tolerance`) or off it,
+        plus the mean depth gap of the `contact` fraction of them nearest the surface (a hidden part
+        still touches what hides it: a drawer's front is flush with the cabinet's)."""
+        ahead, off = self.gap(points)
+        hit = ~torch.isnan(ahead)
+        ahead = torch.nan_to_num(ahead, nan=0.0)
+        violation = torch.relu(ahead - self.depth_tolerance) + off
+        touch = torch.where(hit, ahead.abs(), off)
+        keep = max(1, int(round(contact * points.shape[-2])))
+        return violation.mean(-1) + touch.topk(keep, dim=-1, largest=False).values.mean(-1)
+
+
+@torch.enable_grad()
+def fit_hidden_translation(part1: Tensor, cloud0: Tensor, eye: Tensor, guess: Tensor | None = None,
+                           steps: int = HIDDEN_FIT_STEPS, lr: float = 0.02) -> tuple[Tensor, float, float]:
+    """The prismatic motion of a part that hid its own initial placement, from the view: the shortest
+    translation t such that the part's final points part1 (K, 3), moved back by t, lie nowhere the
+    initial view from eye (3,) saw as empty (`ViewDepth.violation` of cloud0 (N, 3), the whole
+    initial cloud), world frame. Minimizes mean violation + TRANSLATION_WEIGHT |t| (in part radii)
+    from starts along the part's principal and the world axes plus `guess` (3,), a world
+    translation (e.g. the Chamfer fit's). Returns (unit direction (3,), amount m, violation m)."""
+    dtype = part1.dtype
+    part1, cloud0, eye = part1.float(), cloud0.float(), eye.float()
+    guess = None if guess is None else guess.float()
+    centre = part1.mean(0)
+    scale = rms_radius(part1[None], centre[None])[0].clamp_min(1e-3)
+    source = subsample(((part1 - centre) / scale)[None], FIT_POINTS)[0]
+    view = ViewDepth.build(subsample(((cloud0 - centre) / scale)[None], HIDDEN_FIT_TARGET_POINTS)[0],
+                           (eye - centre) / scale)
+    basis = torch.cat([principal_axes(source), torch.eye(3)])
+    starts = torch.cat([torch.cat([basis, -basis]) * d for d in HIDDEN_FIT_DISTANCES])
+    if guess is not None:
+        starts = torch.cat([(guess / scale)[None], starts])
+    vector = (-starts).clone().requires_grad_(True)  # the fit moves the final points back
+
+    def score(v: Tensor) -> tuple[Tensor, Tensor]:
+        cost = view.hidden_fit_cost(source[None] + v[:, None], HIDDEN_CONTACT)
+        return cost, cost + TRANSLATION_WEIGHT * v.norm(dim=-1)
+
+    opt = torch.optim.Adam([vector], lr=lr)
+    for _ in range(steps):
+        loss = score(vector)[1].sum()
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    with torch.no_grad():
+        cost, total = score(vector)
+        i = int(total.argmin())
+        t = -vector[i].detach()
+    amount = float(t.norm())
+    return (t / max(amount, 1e-9)).to(dtype), amount * float(scale), float(cost[i] * scale)
 
 
 def fit_template(kind: str, part0: Tensor, part1: Tensor, cloud0: Tensor,
                  guess: tuple[Tensor, Tensor | None, float] | None = None, steps: int = 40,
-                 points: int = FIT_POINTS) -> JointFit:
+                 points: int = FIT_POINTS, eye: Tensor | None = None) -> JointFit:
     """The joint of one template (`revolute` or `prismatic`) that moves the part from its initial to
     its final placement, world frame.
 
     part0 (N, 3), part1 (K, 3): the segmented part in the initial and final clouds (part1 must not be
     empty); cloud0 (·, 3): the whole initial cloud. guess: an optional start (world axis (3,), pivot
-    (3,) or None, amount), e.g. the network's estimate. `points` of each cloud are used.
+    (3,) or None, amount), e.g. the network's estimate. `points` of each cloud are used. eye (3,):
+    the camera position; with it, a backward prismatic fit is re-fitted to the view
+    (`fit_hidden_translation`, module docstring), keeping the Chamfer cost for the template choice.
     """
     if len(part1) == 0:
         raise ValueError("fitting a joint needs the part's final points (part1 is empty)")
@@ -201,15 +357,20 @@ def fit_template(kind: str, part0: Tensor, part1: Tensor, cloud0: Tensor,
         world_pivot = centre + scale * q
     else:
         amount *= float(scale)
+        if backward and eye is not None:
+            axis, amount, _ = fit_hidden_translation(part1, cloud0, eye, axis * amount)
     return JointFit(kind, axis, world_pivot, amount, float(cost[i] * scale), backward)
 
 
 def fit_joint(part0: Tensor, part1: Tensor, cloud0: Tensor,
-              guesses: dict[str, tuple[Tensor, Tensor | None, float]] | None = None, steps: int = 40
-              ) -> tuple[JointFit, dict[str, JointFit]]:
-    """Both templates fitted (`fit_template`, guesses per template name) and the better one:
-    (best, {kind: fit}). The lower cost wins; prismatic wins ties (module docstring)."""
-    fits = {kind: fit_template(kind, part0, part1, cloud0, (guesses or {}).get(kind), steps)
+              guesses: dict[str, tuple[Tensor, Tensor | None, float]] | None = None, steps: int = 40,
+              eye: Tensor | None = None) -> tuple[JointFit, dict[str, JointFit]]:
+    """Both templates fitted (`fit_template`, guesses per template name, camera position eye) and the
+    better one: (best, {kind: fit}). The lower cost wins; prismatic wins ties, and in the backward fit
+    anything short of `BACKWARD_REVOLUTE_MARGIN` (module docstring)."""
+    fits = {kind: fit_template(kind, part0, part1, cloud0, (guesses or {}).get(kind), steps, eye=eye)
             for kind in ("revolute", "prismatic")}
-    best = fits["revolute"] if fits["revolute"].cost < fits["prismatic"].cost else fits["prismatic"]
+    revolute, prismatic = fits["revolute"], fits["prismatic"]
+    margin = BACKWARD_REVOLUTE_MARGIN if revolute.backward else 1.0
+    best = revolute if revolute.cost < margin * prismatic.cost else prismatic
     return best, fits

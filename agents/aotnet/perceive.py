@@ -15,7 +15,9 @@ Point2Mesh loss, `refine.py`); (5) everything in the world frame.
 
 from __future__ import annotations
 
+import hashlib
 import time
+from collections import OrderedDict
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from functools import lru_cache
@@ -42,6 +44,10 @@ NET_POINTS = 2048
 PERCEPTION_THREADS = 1
 """torch intra-op threads during `perceive` (restored after): batch-1 inference on small clouds gains
 little from more, and on a shared 2-core machine 2 threads measured 20x slower (docs/aotnet.md)."""
+MEMO_SIZE = 8
+"""Perceptions `perceive` remembers (least recently used dropped first). Perception is a deterministic
+function of its inputs, and the evaluator runs several policies that read it (aotnet, sac/aot,
+tqc/aot) on the same episode in one worker: they share one computation instead of three."""
 
 
 @dataclass
@@ -168,7 +174,8 @@ def _threads(n: int | None):
 
 
 def perceive(initial: Tensor, final: Tensor, model: AOTNetModels | None = None, eye: Tensor | None = None,
-             refine_steps: int = 0, fit_steps: int = 40, threads: int | None = PERCEPTION_THREADS) -> Perception:
+             refine_steps: int = 0, fit_steps: int = 40, threads: int | None = PERCEPTION_THREADS,
+             memo: bool = True) -> Perception:
     """AOT instances of the part that moves between `initial` (N, 3) and `final` (M, 3) (world frame).
 
     eye (3,): the camera position (the env's `camera_eye`), for visibility-aware segmentation; without
@@ -177,17 +184,47 @@ def perceive(initial: Tensor, final: Tensor, model: AOTNetModels | None = None, 
     Raises ValueError on an empty, NaN or misshapen cloud. With fewer than MIN_MOVING_POINTS moving
     points it still answers (on whatever it found, or the whole clouds if nothing moved), flagged
     `low_confidence`. `refine_steps` > 0 turns on test-time refinement of the geometric AOT
-    (`refine.py`). `threads`: torch threads while perceiving (None: leave as is).
+    (`refine.py`). `threads`: torch threads while perceiving (None: leave as is). `memo`: answer a
+    repeated call with the same (shared, not to be mutated) result (`MEMO_SIZE`); its `latency_s` is
+    that of the computation. Timing loops pass False.
     """
+    model = model if model is not None else load_default_model()
+    key = _memo_key(initial, final, eye, model, refine_steps, fit_steps) if memo else None
+    if key is not None and key in _MEMO:
+        _MEMO.move_to_end(key)
+        return _MEMO[key]
     with _threads(threads):
-        return _perceive(initial, final, model, eye, refine_steps, fit_steps)
+        p = _perceive(initial, final, model, eye, refine_steps, fit_steps)
+    if key is not None:
+        _MEMO[key] = p
+        while len(_MEMO) > MEMO_SIZE:
+            _MEMO.popitem(last=False)
+    return p
 
 
-def _fitted(net: KinematicAOT, part0: Tensor, part1: Tensor, initial: Tensor, steps: int
+_MEMO: OrderedDict[tuple, Perception] = OrderedDict()
+
+
+def _memo_key(initial, final, eye, model: AOTNetModels, refine_steps: int, fit_steps: int) -> tuple | None:
+    """A digest of everything `_perceive` depends on; None (no memo) for inputs it will reject."""
+    try:
+        arrays = [torch.as_tensor(x).detach().float().cpu().contiguous().numpy() for x in (initial, final)]
+    except (TypeError, ValueError, RuntimeError):
+        return None
+    if eye is not None:
+        arrays.append(torch.as_tensor(eye, dtype=torch.float32).reshape(-1).numpy())
+    digest = hashlib.blake2b(digest_size=16)
+    for a in arrays:
+        digest.update(repr(a.shape).encode())
+        digest.update(a.tobytes())
+    return digest.hexdigest(), eye is None, id(model), refine_steps, fit_steps
+
+
+def _fitted(net: KinematicAOT, part0: Tensor, part1: Tensor, initial: Tensor, steps: int, eye: Tensor | None
             ) -> tuple[KinematicAOT, dict, JointFit]:
     """The joint fit started from the network's estimate: (kinematic AOT, cost per template, the fit)."""
     guess = (net.axis, net.pivot, net.range_estimate)
-    best, fits = fit_joint(part0, part1, initial, {net.template: guess}, steps)
+    best, fits = fit_joint(part0, part1, initial, {net.template: guess}, steps, eye=eye)
     other = fits["prismatic" if best.kind == "revolute" else "revolute"]
     margin = other.cost / max(best.cost + other.cost, 1e-12)
     kin = KinematicAOT(best.kind, margin, best.axis, best.pivot, best.amount)
@@ -220,7 +257,6 @@ def _perceive(initial: Tensor, final: Tensor, model: AOTNetModels | None, eye: T
     initial, final = check_cloud(initial, "initial"), check_cloud(final, "final")
     if eye is not None:
         eye = torch.as_tensor(eye, dtype=torch.float32).reshape(3)
-    model = model if model is not None else load_default_model()
     seg = segment_moving(initial, final, eye)
     reasons = []
     mask0, mask1 = seg.initial_mask, seg.final_mask
@@ -233,7 +269,7 @@ def _perceive(initial: Tensor, final: Tensor, model: AOTNetModels | None, eye: T
     net_kin = _kinematics(model.kinematic, part0 if len(part0) else part1, part1)
     kin, costs = net_kin, {}
     if fit_steps > 0:
-        kin, costs, fit = _fitted(net_kin, part0, part1, initial, fit_steps)
+        kin, costs, fit = _fitted(net_kin, part0, part1, initial, fit_steps, eye)
         mask0 = recover_initial_part(initial, final, mask0, mask1, seg.changed_initial, fit, seg.radius)
         part0 = initial[mask0]
     if kin.confidence < MIN_TYPE_CONFIDENCE:

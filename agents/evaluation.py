@@ -235,11 +235,13 @@ def run_episode(env, agent: Agent, job: Job, record_dir: str | None = None) -> d
     success, best_open, steps = bool(info.get("success", False)), float(info["open_fraction"]), 0
     error = None
     frames = [env.render()] if record_dir else []
+    estimate_errors: dict = {}
     try:
         if getattr(agent, "privileged", False):
             agent.reset(obs, info, env=env)
         else:
             agent.reset(obs, info)
+        estimate_errors = _estimate_errors(env, agent)  # now: the part moves during the episode
         done = False
         while not done:
             action = agent.act(obs, info)
@@ -266,18 +268,24 @@ def run_episode(env, agent: Agent, job: Job, record_dir: str | None = None) -> d
     }
     metrics = getattr(agent, "episode_metrics", None)
     if callable(metrics) and error is None:
-        row |= metrics()
-        if "estimated_axis" in row:
-            row |= perception_errors(env, row)
+        row |= metrics() | estimate_errors
     return row
+
+
+def _estimate_errors(env, agent: Agent) -> dict:
+    """`perception_errors` of an agent that reports a joint estimate (`episode_metrics`), else {}."""
+    metrics = getattr(agent, "episode_metrics", None)
+    estimate = metrics() if callable(metrics) else {}
+    return perception_errors(env, estimate) if "estimated_axis" in estimate else {}
 
 
 def perception_errors(env, estimate: dict) -> dict:
     """Errors of an agent's joint estimate against the simulator's ground truth.
 
-    `estimate` has `estimated_joint_type`, `estimated_axis` (3,), `estimated_pivot` (3,). Axis errors
-    are angles between lines (degrees, sign ignored); the pivot error is the distance of the
-    estimated pivot from the true axis line (revolute only).
+    `estimate` has `estimated_joint_type`, `estimated_axis` (3,), `estimated_pivot` (3,), and
+    optionally `grasp_position` (3,), judged against the part where it is now (so call it at reset).
+    Axis errors are angles between lines (degrees, sign ignored); the pivot error is the distance of
+    the estimated pivot from the true axis line (revolute only).
     """
     sim = getattr(getattr(env, "unwrapped", env), "sim_env", None)
     if sim is None or not hasattr(sim, "joint_spec_world"):
@@ -294,11 +302,16 @@ def perception_errors(env, estimate: dict) -> dict:
         d = np.asarray(estimate["estimated_pivot"], np.float64) - np.asarray(gt["joint_pivot"], np.float64)
         out["pivot_error_m"] = round(float(np.linalg.norm(d - (d @ true_axis) * true_axis)), 4)
     if "grasp_position" in estimate:
-        from agents.oracle import part_points_world
-
-        gap = np.linalg.norm(part_points_world(sim) - np.asarray(estimate["grasp_position"]), axis=1).min()
-        out["grasp_on_part"] = bool(gap <= GRASP_ON_PART_M)
+        out["grasp_on_part"] = grasp_on_part(sim, estimate["grasp_position"])
     return out
+
+
+def grasp_on_part(sim, position) -> bool:
+    """Whether a grasp position (3,) lies within GRASP_ON_PART_M of the moving part's visual mesh where
+    the part is now (`sim`: the ManiSkill task)."""
+    from agents.oracle import part_points_world
+
+    return bool(np.linalg.norm(part_points_world(sim) - np.asarray(position), axis=1).min() <= GRASP_ON_PART_M)
 
 
 MAX_WORKER_ENVS = 6

@@ -288,8 +288,8 @@ def env_section(cfg: EvalConfig) -> dict:
         task_rows = []
         for ep in range(cfg.env_episodes):
             try:
-                env.reset(seed=ep)
-                task_rows.append(_episode(_sim_env(env), models, cfg))
+                obs, info = env.reset(seed=ep)
+                task_rows.append(_episode(_sim_env(env), models, cfg, obs, info))
             except Exception as e:
                 task_rows.append({"error": f"{type(e).__name__}: {e}", "trace": traceback.format_exc(limit=3)})
         env.close()
@@ -324,7 +324,13 @@ def _sim_env(env):
     return getattr(u, "sim_env", u)
 
 
-def _episode(env, models, cfg: EvalConfig) -> dict:
+def _episode(env, models, cfg: EvalConfig, obs: dict, info: dict) -> dict:
+    """One reset's perception against the simulator's ground truth. `grasp_on_part` is the grasp the
+    AOTNet policy grounds (what it will close on); `aot_grasp_on_part`, the best of the geometric
+    AOT's own grasps."""
+    from agents.aotnet.policy import AOTNetAgent
+    from agents.evaluation import grasp_on_part
+
     spec = env.joint_spec_world()
     initial = torch.as_tensor(env.cloud_initial, dtype=torch.float32)
     final = torch.as_tensor(env.cloud_final, dtype=torch.float32)
@@ -341,11 +347,15 @@ def _episode(env, models, cfg: EvalConfig) -> dict:
         row["pivot_error_m"] = float(point_line_distance(p.kinematic.pivot[None], pivot[None], axis[None])[0])
     if true_type == "prismatic" and p.kinematic.template == "prismatic":
         row["direction_error_deg"] = float(angle_deg(p.kinematic.axis[None], axis[None], signed=False)[0])
+    part = env._part_points_world()[0].float().cpu()
     if p.geometric is not None:
         grasps = aot.template(p.geometric.template).grasps(p.geometric.params[None], pose=p.geometric.pose[None])[0]
-        part = env._part_points_world()[0].float().cpu()
         d = torch.cdist(grasps[:, :3, 3], part).min(1).values
-        row["grasp_on_part"] = bool(d.min() <= cfg.grasp_tolerance_m)
+        row["aot_grasp_on_part"] = bool(d.min() <= cfg.grasp_tolerance_m)
+    if cfg.env_refine_steps == 0:  # the policy perceives unrefined (the same call: answered from the memo)
+        agent = AOTNetAgent()
+        agent.reset(obs, info)
+        row["grasp_on_part"] = grasp_on_part(env, agent.controller.grasp[:3, 3])
     if hasattr(env, "cloud_part_mask") and p.moving_mask is not None:
         truth = torch.as_tensor(env.cloud_part_mask[0], dtype=torch.bool)
         row["segmentation_iou"] = float((truth & p.moving_mask).sum() / (truth | p.moving_mask).sum().clamp(min=1))
@@ -363,7 +373,8 @@ def _summarize(rows: list[dict]) -> dict:
 
     return {"n": len(rows), "joint_type_accuracy": rate("type_correct"), "axis_error_deg_median": med("axis_error_deg"),
             "pivot_error_m_median": med("pivot_error_m"), "direction_error_deg_median": med("direction_error_deg"),
-            "grasp_on_part_rate": rate("grasp_on_part"), "segmentation_iou_median": med("segmentation_iou"),
+            "grasp_on_part_rate": rate("grasp_on_part"), "aot_grasp_on_part_rate": rate("aot_grasp_on_part"),
+            "segmentation_iou_median": med("segmentation_iou"),
             "latency_s_median": med("latency_s"), "low_confidence_rate": rate("low_confidence")}
 
 

@@ -103,3 +103,14 @@ def test_perception_encodes_as_the_suites_aot_vector(models):
     back = observations.decode_aot(layout, vec)
     assert back["template"] == p.geometric.template and back["joint_type"] == p.kinematic.template
     assert back["limits"][1] == pytest.approx(p.kinematic.range_estimate, rel=1e-5)
+
+
+def test_a_repeated_perception_is_answered_from_the_memo_and_equals_a_fresh_one(models):
+    initial, final, _ = _scene(6)
+    first = perceive(initial, final, models)
+    assert perceive(initial.clone(), final.clone(), models) is first  # same content: no recomputation
+    fresh = perceive(initial, final, models, memo=False)
+    assert fresh is not first and fresh.kinematic.template == first.kinematic.template
+    assert torch.equal(fresh.kinematic.axis, first.kinematic.axis) and torch.equal(fresh.moving_mask, first.moving_mask)
+    shifted = perceive(initial, final + 1e-3, models)  # other input, or other settings: computed anew
+    assert shifted is not first and perceive(initial, final, models, fit_steps=5) is not first

@@ -14,7 +14,8 @@ distances. The objective is a trimmed directed Chamfer distance (`trimmed_chamfe
   hidden points too, and a slide that parks them near some observed surface beats the true one
   (measured on the table's drawers: 20-50 degree axis errors). With the camera position, the
   prismatic motion is then re-fitted to the view instead (`fit_hidden_translation`): the shortest
-  translation back after which no part point lies in space the initial view saw as empty.
+  translation back after which no part point lies in space the initial view saw as empty, and a
+  fifth of them touch the surface it saw (a drawer's front is flush with the cabinet's).
 
 Priors choose:
 - attachment (`ATTACH_WEIGHT`) and minimal motion (`ANGLE_WEIGHT`) rank the revolute starts: a part
@@ -38,6 +39,7 @@ from torch import Tensor
 from agents.aotnet.data import axis_angle_matrix
 from agents.aotnet.encoder import subsample
 from agents.aotnet.model import rms_radius
+from agents.aotnet.segment import view_coordinates
 
 TRIM = 0.3
 """Fraction of worst-matched points the forward Chamfer ignores (segmentation errors, occlusion)."""
@@ -204,8 +206,8 @@ HIDDEN_FIT_TARGET_POINTS = 1024
 @dataclass
 class ViewDepth:
     """The surface a camera saw, as a depth map over perspective ray coordinates (`segment.view_coordinates`):
-    per cell the nearest depth seen within `ray_tolerance` of it, or inf where the view saw nothing,
-    and for every cell the centre of the nearest cell that saw something."""
+    per cell the nearest depth seen within the ray matching radius of it (`build`), or inf where the
+    view saw nothing, and for every cell the centre of the nearest cell that saw something."""
 
     eye: Tensor
     forward: Tensor
@@ -224,8 +226,6 @@ class ViewDepth:
         `ray_factor` times the median ray spacing to the k-th neighbour; the depth tolerance is the
         points' k-th neighbour spacing (as in `segment.visibility`)."""
         from scipy.ndimage import distance_transform_edt
-
-        from agents.aotnet.segment import view_coordinates
 
         forward = surface.mean(0) - eye
         forward = forward / forward.norm().clamp_min(1e-9)
@@ -252,9 +252,7 @@ class ViewDepth:
         """How each of points (..., 3) lies against the seen surface along its ray (m): (in front, off),
         both (...,). `in front`: seen depth minus the point's depth (negative behind the surface), nan on
         a ray that saw nothing; `off`: for those, the offset from the nearest ray that saw something,
-        at the point's depth, else 0."""
-        from agents.aotnet.segment import view_coordinates
-
+        at the point's depth, else 0. In the units of the points."""
         shape = points.shape[:-1]
         rays, depth = view_coordinates(points.reshape(-1, 3), self.eye, self.forward)
         with torch.no_grad():
@@ -286,10 +284,11 @@ def fit_hidden_translation(part1: Tensor, cloud0: Tensor, eye: Tensor, guess: Te
                            steps: int = HIDDEN_FIT_STEPS, lr: float = 0.02) -> tuple[Tensor, float, float]:
     """The prismatic motion of a part that hid its own initial placement, from the view: the shortest
     translation t such that the part's final points part1 (K, 3), moved back by t, lie nowhere the
-    initial view from eye (3,) saw as empty (`ViewDepth.violation` of cloud0 (N, 3), the whole
-    initial cloud), world frame. Minimizes mean violation + TRANSLATION_WEIGHT |t| (in part radii)
-    from starts along the part's principal and the world axes plus `guess` (3,), a world
-    translation (e.g. the Chamfer fit's). Returns (unit direction (3,), amount m, violation m)."""
+    initial view from eye (3,) saw as empty, with a fifth of them touching the surface it saw
+    (`ViewDepth.hidden_fit_cost` against cloud0 (N, 3), the whole initial cloud), world frame.
+    Minimizes that cost + TRANSLATION_WEIGHT |t| (in part radii) from starts along the part's
+    principal and the world axes plus `guess` (3,), a world translation (e.g. the Chamfer fit's).
+    Returns (unit direction (3,), amount m, cost m)."""
     dtype = part1.dtype
     part1, cloud0, eye = part1.float(), cloud0.float(), eye.float()
     guess = None if guess is None else guess.float()

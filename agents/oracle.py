@@ -268,6 +268,22 @@ FINGER_PAD_HALF_WIDTH_M = 0.011
 """Half the width of a Panda finger pad (TCP x)."""
 
 
+def _grip_continues_past_fingers(support: np.ndarray, center: np.ndarray, outward: np.ndarray, closing: np.ndarray,
+                                 grip: np.ndarray, top: float, depth: float) -> bool:
+    """Whether the grip under a pinch at `center` runs on along `closing` to where the open fingers
+    come down (`FINGER_BOX_M`'s lane along the closing): any point of `support` (S, 3) there, within
+    a pad's width of the closing line and above the fingertips (`depth` under the grip's `top`, less
+    GRIP_GAP_M for noise). Then the fingers would close along a bar rather than across it. (On a
+    sparse cloud the gripper's collision boxes, with their tolerance, catch too few of the bar's
+    points to reject it.)"""
+    d = support - center
+    h = support @ outward
+    across = np.abs(d @ closing)
+    lane = (across >= FINGER_BOX_M[0][1]) & (across <= FINGER_BOX_M[1][1])
+    return bool((lane & (np.abs(d @ grip) < FINGER_PAD_HALF_WIDTH_M) & (h <= top + GRIP_GAP_M)
+                 & (h > top - depth + GRIP_GAP_M)).any())
+
+
 def _pinches(region: np.ndarray, outward: np.ndarray, kin: KinematicModel,
              support: np.ndarray | None = None) -> list[tuple[np.ndarray, np.ndarray]]:
     """Pinch grasps (4, 4) of what `region` shows along `outward`, each with the points it closes on:
@@ -321,9 +337,12 @@ def _pinches(region: np.ndarray, outward: np.ndarray, kin: KinematicModel,
             if found is None:
                 continue
             top_h, thickness = found
+            depth = np.clip(thickness / 2, MIN_FINGER_DEPTH_M, FINGER_DEPTH_M)
+            if _grip_continues_past_fingers(region if support is None else support, center, outward, closing, grip,
+                                            top_h, depth):
+                continue
             grasp = np.eye(4)
             grasp[:3, :3] = _frame(-outward, closing)
-            depth = np.clip(thickness / 2, MIN_FINGER_DEPTH_M, FINGER_DEPTH_M)
             grasp[:3, 3] = center + (top_h - center @ outward - depth) * outward
             out.append((grasp, top))
     return out

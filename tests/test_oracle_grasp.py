@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from agents.controller import InteractionController, KinematicModel, rotation_about
-from agents.oracle import _pieces, gripper_collisions, ground_grasp
+from agents.oracle import _grip_continues_past_fingers, _pieces, gripper_collisions, ground_grasp
 
 
 def box_surface(lo, hi, step=0.005) -> np.ndarray:
@@ -59,6 +59,20 @@ def test_door_bar_is_pinched_across_from_the_front():
     assert abs(g.grasp[:3, 1] @ [0.0, 0.0, 1.0]) < 0.1  # closing across the vertical bar
     assert np.linalg.norm(g.grasp[1:3, 3] - [0.45, 1.0]) < 0.03
     assert -0.06 < g.grasp[0, 3] < -0.04  # the TCP within the bar's thickness
+
+
+def test_a_pinch_closing_along_a_bar_is_seen_even_on_a_sparse_cloud():
+    # A horizontal bar (along y), 2 cm thick and tall, sampled every 1.5 cm as a far object would be.
+    bar = box_surface((-0.06, 0.3, 0.99), (-0.04, 0.5, 1.01), step=0.015)
+    center, outward = np.array([-0.06, 0.4, 1.0]), np.array([-1.0, 0.0, 0.0])
+    top, depth = 0.06, 0.01
+    y, z = np.array([0.0, 1.0, 0.0]), np.array([0.0, 0.0, 1.0])
+    # Closing along the bar: the open fingers would come down on it; across it (vertically): free.
+    assert _grip_continues_past_fingers(bar, center, outward, y, np.cross(outward, y), top, depth)
+    assert not _grip_continues_past_fingers(bar, center, outward, z, np.cross(outward, z), top, depth)
+    # Nor does the door face behind the bar count: it lies below the fingertips.
+    face = box_surface((-0.02, 0.2, 0.9), (0.0, 0.6, 1.1), step=0.015)
+    assert not _grip_continues_past_fingers(np.concatenate([bar, face]), center, outward, z, np.cross(outward, z), top, depth)
 
 
 def test_labelled_handle_points_win_over_geometry():

@@ -54,11 +54,11 @@ ANGLE_WEIGHT = 0.02
 motion wins among equally good fits, since the other symmetric flips of a flat part (about its
 normal or its in-plane axis across the hinge) compose with the true opening into half-turns."""
 TRANSLATION_WEIGHT = 0.02
-"""Weight of the translation's length (in part radii) in the prismatic fit's loss and choice: the
-smaller motion wins among equally good fits. The backward fit of a drawer lands its front on the
-object's front plane for any slide along that plane too (measured: 20-50 degree axis errors, the
-amount overshooting the true one by as much); the shortest such translation is the one along the
-plane's normal."""
+"""Weight of the translation's length (in part radii) in the prismatic fits' losses and choices: the
+smaller motion wins among equally good fits. It matters in `fit_hidden_translation`, where every
+slide that hides the part is equally good, and the shortest is along the surface's normal; in the
+Chamfer fit it barely moved the drawers (their cost valley is not flat), and it is kept there for
+the same tie-break."""
 REVOLUTE_ANGLES = (0.3, 0.6, 1.2, 1.8)
 """Start angles (rad) of the revolute fit. Larger starts find the flat parts' symmetric flips (a
 rotation by about pi through the part that lands a door on its own final plane); larger true angles

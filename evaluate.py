@@ -85,8 +85,8 @@ def main(cfg: EvalConfig) -> dict:
     not_available = {p.name: p.unavailable_reason() for p in policies if not p.available()}
     if not cfg.table and not_available:
         raise SystemExit("\n".join(
-            f"policy {p.name}: checkpoint {p.checkpoint} is missing; train it with `{p.train_command}`"
-            if not_available[p.name].startswith("not trained") else f"policy {p.name}: {not_available[p.name]}"
+            f"policy {p.name}: {p.missing_requirement()}" if p.missing_requirement() is not None
+            else f"policy {p.name}: checkpoint {p.checkpoint} is missing; train it with `{p.train_command}`"
             for p in policies if p.name in not_available))
     runnable = [p for p in policies if p.available()]
 

@@ -64,10 +64,16 @@ class PolicySpec:
     requires: tuple[str, str] | None = None
     """(module, install hint) of an optional dependency the policy needs."""
 
-    def unavailable_reason(self) -> str | None:
-        """Why the policy cannot run here (its checkpoint is missing, or an optional dependency), or None."""
+    def missing_requirement(self) -> str | None:
+        """The optional dependency the policy needs and this environment lacks, as a reason, or None."""
         if self.requires is not None and importlib.util.find_spec(self.requires[0]) is None:
             return f"needs {self.requires[0]} (`{self.requires[1]}`)"
+        return None
+
+    def unavailable_reason(self) -> str | None:
+        """Why the policy cannot run here (an optional dependency, or its checkpoint is missing), or None."""
+        if (missing := self.missing_requirement()) is not None:
+            return missing
         if self.checkpoint is not None and not self.checkpoint.exists():
             return f"not trained (`{self.train_command}`)"
         return None

@@ -293,6 +293,7 @@ def _pinches(region: np.ndarray, outward: np.ndarray, kin: KinematicModel,
     (a middle that is obstructed), or for a lever (a grip across a revolute axis) its far end first.
     The TCP goes half the grip's thickness (`_grip_top_and_thickness`, in `support` (S, 3), by
     default the region) under its top, within [`MIN_FINGER_DEPTH_M`, `FINGER_DEPTH_M`]."""
+    under = region if support is None else support  # what the fingers close on and around
     h = region @ outward
     top = region[h >= h.max() - PROTRUSION_DEPTH_M]
     if len(top) < MIN_GRIP_POINTS:
@@ -301,7 +302,7 @@ def _pinches(region: np.ndarray, outward: np.ndarray, kin: KinematicModel,
         # Too wide to pinch as a whole: the top may be several pieces (a wheel's hub and spokes).
         pieces = _pieces(top)
         if len(pieces) > 1:
-            return [p for piece in pieces for p in _pinches(piece, outward, kin, region if support is None else support)]
+            return [p for piece in pieces for p in _pinches(piece, outward, kin, under)]
         return []
     long_axis, short_axis, _ = _in_plane_axes(top, outward)
     # Sampled sparser than the finger pads are wide, along the grip's length (its points' median gap).
@@ -327,18 +328,18 @@ def _pinches(region: np.ndarray, outward: np.ndarray, kin: KinematicModel,
             else:
                 centers += ends
         for center in centers:
-            found = _grip_top_and_thickness(region if support is None else support, center, outward, closing, grip)
+            found = _grip_top_and_thickness(under, center, outward, closing, grip)
             if found is None and sparse:
                 # Nothing observed between the pads there because the grip's points lie farther
                 # apart than the pads are wide: centre on its nearest observed point. (On a densely
                 # sampled grip an empty window is a real gap, and the pinch is dropped.)
                 center = top[np.argmin(np.linalg.norm(top - center, axis=1))]
-                found = _grip_top_and_thickness(region if support is None else support, center, outward, closing, grip)
+                found = _grip_top_and_thickness(under, center, outward, closing, grip)
             if found is None:
                 continue
             top_h, thickness = found
             depth = np.clip(thickness / 2, MIN_FINGER_DEPTH_M, FINGER_DEPTH_M)
-            if _grip_continues_past_fingers(region if support is None else support, center, outward, closing, grip,
+            if _grip_continues_past_fingers(under, center, outward, closing, grip,
                                             top_h, depth):
                 continue
             grasp = np.eye(4)

@@ -347,13 +347,13 @@ def _episode(env, models, cfg: EvalConfig, obs: dict, info: dict) -> dict:
         row["pivot_error_m"] = float(point_line_distance(p.kinematic.pivot[None], pivot[None], axis[None])[0])
     if true_type == "prismatic" and p.kinematic.template == "prismatic":
         row["direction_error_deg"] = float(angle_deg(p.kinematic.axis[None], axis[None], signed=False)[0])
-    part = env._part_points_world()[0].float().cpu()
     if p.geometric is not None:
         grasps = aot.template(p.geometric.template).grasps(p.geometric.params[None], pose=p.geometric.pose[None])[0]
+        part = env._part_points_world()[0].float().cpu()
         d = torch.cdist(grasps[:, :3, 3], part).min(1).values
         row["aot_grasp_on_part"] = bool(d.min() <= cfg.grasp_tolerance_m)
     if cfg.env_refine_steps == 0:  # the policy perceives unrefined (the same call: answered from the memo)
-        agent = AOTNetAgent()
+        agent = AOTNetAgent(model=models)
         agent.reset(obs, info)
         row["grasp_on_part"] = grasp_on_part(env, agent.controller.grasp[:3, 3])
     if hasattr(env, "cloud_part_mask") and p.moving_mask is not None:

@@ -31,7 +31,7 @@ Priors choose:
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import torch
 from torch import Tensor
@@ -323,15 +323,13 @@ def fit_hidden_translation(part1: Tensor, cloud0: Tensor, eye: Tensor, guess: Te
 
 def fit_template(kind: str, part0: Tensor, part1: Tensor, cloud0: Tensor,
                  guess: tuple[Tensor, Tensor | None, float] | None = None, steps: int = 40,
-                 points: int = FIT_POINTS, eye: Tensor | None = None) -> JointFit:
+                 points: int = FIT_POINTS) -> JointFit:
     """The joint of one template (`revolute` or `prismatic`) that moves the part from its initial to
     its final placement, world frame.
 
     part0 (N, 3), part1 (K, 3): the segmented part in the initial and final clouds (part1 must not be
     empty); cloud0 (·, 3): the whole initial cloud. guess: an optional start (world axis (3,), pivot
-    (3,) or None, amount), e.g. the network's estimate. `points` of each cloud are used. eye (3,):
-    the camera position; with it, a backward prismatic fit is re-fitted to the view
-    (`fit_hidden_translation`, module docstring), keeping the Chamfer cost for the template choice.
+    (3,) or None, amount), e.g. the network's estimate. `points` of each cloud are used.
     """
     if len(part1) == 0:
         raise ValueError("fitting a joint needs the part's final points (part1 is empty)")
@@ -356,20 +354,23 @@ def fit_template(kind: str, part0: Tensor, part1: Tensor, cloud0: Tensor,
         world_pivot = centre + scale * q
     else:
         amount *= float(scale)
-        if backward and eye is not None:
-            axis, amount, _ = fit_hidden_translation(part1, cloud0, eye, axis * amount)
     return JointFit(kind, axis, world_pivot, amount, float(cost[i] * scale), backward)
 
 
 def fit_joint(part0: Tensor, part1: Tensor, cloud0: Tensor,
               guesses: dict[str, tuple[Tensor, Tensor | None, float]] | None = None, steps: int = 40,
               eye: Tensor | None = None) -> tuple[JointFit, dict[str, JointFit]]:
-    """Both templates fitted (`fit_template`, guesses per template name, camera position eye) and the
-    better one: (best, {kind: fit}). The lower cost wins; prismatic wins ties, and in the backward fit
-    anything short of `BACKWARD_REVOLUTE_MARGIN` (module docstring)."""
-    fits = {kind: fit_template(kind, part0, part1, cloud0, (guesses or {}).get(kind), steps, eye=eye)
+    """Both templates fitted (`fit_template`, guesses per template name) and the better one: (best,
+    {kind: fit}). The lower cost wins; prismatic wins ties, and in the backward fit anything short of
+    `BACKWARD_REVOLUTE_MARGIN` (module docstring). With the camera position eye (3,), a chosen
+    backward prismatic joint is re-fitted to the view (`fit_hidden_translation`); its Chamfer cost,
+    which made the choice, is kept."""
+    fits = {kind: fit_template(kind, part0, part1, cloud0, (guesses or {}).get(kind), steps)
             for kind in ("revolute", "prismatic")}
     revolute, prismatic = fits["revolute"], fits["prismatic"]
     margin = BACKWARD_REVOLUTE_MARGIN if revolute.backward else 1.0
     best = revolute if revolute.cost < margin * prismatic.cost else prismatic
+    if best is prismatic and prismatic.backward and eye is not None:
+        axis, amount, _ = fit_hidden_translation(part1, cloud0, eye, prismatic.axis * prismatic.amount)
+        best = fits["prismatic"] = replace(prismatic, axis=axis, amount=amount)
     return best, fits

@@ -192,17 +192,17 @@ def perceive(initial: Tensor, final: Tensor, model: AOTNetModels | None = None, 
     key = _memo_key(initial, final, eye, model, refine_steps, fit_steps) if memo else None
     if key is not None and key in _MEMO:
         _MEMO.move_to_end(key)
-        return _MEMO[key]
+        return _MEMO[key][1]
     with _threads(threads):
         p = _perceive(initial, final, model, eye, refine_steps, fit_steps)
     if key is not None:
-        _MEMO[key] = p
+        _MEMO[key] = (model, p)  # holding the model keeps its id (in the key) from being reused
         while len(_MEMO) > MEMO_SIZE:
             _MEMO.popitem(last=False)
     return p
 
 
-_MEMO: OrderedDict[tuple, Perception] = OrderedDict()
+_MEMO: OrderedDict[tuple, tuple[AOTNetModels, Perception]] = OrderedDict()
 
 
 def _memo_key(initial, final, eye, model: AOTNetModels, refine_steps: int, fit_steps: int) -> tuple | None:

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from agents.aotnet.perceive import Perception, load_default_model, perceive
+from agents.aotnet.perceive import AOTNetModels, Perception, load_default_model, perceive
 from agents.controller import InteractionController, KinematicModel
 from agents.oracle import GroundedGrasp, ground_grasp
 
@@ -86,9 +86,11 @@ class AOTNetAgent:
 
     fit_steps: int = 40
     """Adam steps of the joint fit (`joint_fit.fit_joint`)."""
+    model: AOTNetModels | None = None
+    """The networks; None: the shipped weights (`load_default_model`)."""
 
     def __post_init__(self):
-        self.model = load_default_model()
+        self.model = self.model if self.model is not None else load_default_model()
         self.controller: InteractionController | None = None
         self.diagnostics: dict = {}
 

@@ -17,7 +17,9 @@ It never reads simulator state. Its stages:
    about the axis, or the distance along the direction; for a grasp within `orientation_radius` of
    a revolute axis, the TCP's own turn about it), and the next target is the grasp pose
    carried `step` further along the joint, so a revolute part is followed on its arc ("re-grounding"
-   the force direction every step);
+   the force direction every step); the target is compliant: it sits `radial_compliance` of the way
+   from the model's path to the TCP's own, so a pivot estimated a few cm off does not pull the grip
+   off the part;
 5. slips (no finger contact, or the fingers closed on nothing, for `slip_steps` steps) send it back
    to `pregrasp` with the grasp carried to where the part was last held (at most `max_regrasps`);
    if that regrasp closes on nothing, the part fell or sprang back when let go, and the next one
@@ -182,6 +184,9 @@ class ControllerConfig:
     """A revolute grasp nearer the axis than this (m) measures travel from the TCP's turn, not its arc."""
     press_depth_factor: float = 2.0
     """A press pushes this many times the travel past the grasp point."""
+    radial_compliance: float = 0.5
+    """How far the opening target follows the TCP's own path rather than the model's (0: the model's
+    path, rigid; 1: the TCP's); see `InteractionController._compliant_target`."""
 
 
 @dataclass
@@ -351,9 +356,33 @@ class InteractionController:
         if kin.joint_type == "revolute":
             lead = cfg.step / max(kin.radius(tcp[:3, 3]), 0.05)
         target = kin.carry(self._grasp0, self._travel + lead)
+        target[:3, 3] = self._compliant_target(tcp[:3, 3], target[:3, 3], lead)
         if self._holding(obs):
             self._last_travel_held = self._travel
         return self._move_to(tcp, target, -1.0)
+
+    def _compliant_target(self, tcp_position: np.ndarray, model_target: np.ndarray, lead: float) -> np.ndarray:
+        """The next opening position (3,): `model_target` (on the model's path), moved
+        `radial_compliance` of the way to where the TCP's own path leads, i.e. the TCP carried `lead`
+        along the joint. An estimated pivot a few cm off (or an axis a few degrees off) makes the
+        model's path cross the part's real one, and a rigid target then pulls the grip off the part
+        sideways; following the TCP part of the way lets the part's hinge or rails set the path.
+
+        For a revolute joint the TCP's path is its circle about the axis; that target's radius is
+        divided by cos(lead / 2), which halves how deep the straight move to it cuts inside the arc
+        (a target on the circle would shrink the radius a little every step).
+        """
+        kin, c = self.kinematics, self.config.radial_compliance
+        if kin.joint_type == "prismatic":
+            return (1 - c) * model_target + c * (tcp_position + lead * kin.axis)
+        v = tcp_position - kin.pivot
+        along = (v @ kin.axis) * kin.axis
+        radial = rotation_about(kin.axis, lead) @ (v - along)
+        r_tcp = np.linalg.norm(radial)
+        if r_tcp < 1e-6:
+            return model_target
+        r = c * r_tcp + (1 - c) * kin.radius(model_target)
+        return kin.pivot + along + radial / r_tcp * r / np.cos(min(lead, 1.5) / 2)
 
     def _travel_since_grasp(self, tcp: np.ndarray) -> float:
         """Joint travel since the grasp, from the TCP: its angle about the axis (or its distance along

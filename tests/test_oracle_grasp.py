@@ -121,3 +121,46 @@ def test_regrasp_that_closes_on_nothing_returns_to_the_initial_grasp():
     assert c.stage == "pregrasp" and c.regrasps == 2
     assert c.estimated_travel == 0.0
     np.testing.assert_allclose(c.grasp, c._grasp0)
+
+
+def _controller_with_compliance(c: float, joint: str = "revolute") -> InteractionController:
+    kin = KinematicModel(joint, np.array([0.0, 0.0, 1.0]), np.zeros(3), 1.5)
+    grasp = np.eye(4)
+    grasp[:3, 3] = (0.3, 0.0, 0.5)
+    ctrl = InteractionController(grasp, kin)
+    ctrl.config.radial_compliance = c
+    return ctrl
+
+
+def test_a_rigid_opening_target_stays_on_the_models_path():
+    ctrl = _controller_with_compliance(0.0)
+    model_target = ctrl.kinematics.carry(ctrl._grasp0, 0.5)[:3, 3]
+    # The TCP drifted 5 cm outwards: a rigid target keeps the model's radius.
+    tcp = rotation_about(np.array([0.0, 0.0, 1.0]), 0.3) @ np.array([0.35, 0.0, 0.5])
+    out = ctrl._compliant_target(tcp, model_target, 0.2)
+    assert np.linalg.norm(out[:2]) == pytest.approx(0.3 / np.cos(0.1), abs=1e-9)
+    assert np.arctan2(out[1], out[0]) == pytest.approx(0.5, abs=1e-9)  # the TCP's angle + the lead
+    assert out[2] == pytest.approx(0.5)
+
+
+def test_a_compliant_opening_target_follows_the_tcps_radius_without_cutting_inside():
+    lead = 0.2
+    ctrl = _controller_with_compliance(1.0)
+    tcp = np.array([0.35, 0.0, 0.52])
+    out = ctrl._compliant_target(tcp, ctrl.kinematics.carry(ctrl._grasp0, lead)[:3, 3], lead)
+    # The straight move from the TCP to the target cuts inside the TCP's circle half as deep as a
+    # move to the point on it would (r (1 - cos(lead / 2)) at the chord's middle).
+    cut = 0.35 - np.linalg.norm(((tcp + out) / 2)[:2])
+    assert 0 < cut < 0.55 * 0.35 * (1 - np.cos(lead / 2))
+    assert np.linalg.norm(out[:2]) == pytest.approx(0.35 / np.cos(lead / 2), abs=1e-9)
+    assert np.arctan2(out[1], out[0]) == pytest.approx(lead, abs=1e-9)
+    assert out[2] == pytest.approx(0.52)  # the TCP's height along the axis is kept
+    half = _controller_with_compliance(0.5)._compliant_target(tcp, ctrl.kinematics.carry(ctrl._grasp0, lead)[:3, 3], lead)
+    assert np.linalg.norm(half[:2]) == pytest.approx(0.325 / np.cos(lead / 2), abs=1e-9)
+
+
+def test_a_compliant_prismatic_target_moves_part_way_to_the_tcps_line():
+    ctrl = _controller_with_compliance(0.5, "prismatic")
+    model_target = np.array([0.3, 0.0, 0.6])
+    out = ctrl._compliant_target(np.array([0.32, 0.0, 0.5]), model_target, 0.08)
+    np.testing.assert_allclose(out, [0.31, 0.0, 0.59], atol=1e-12)

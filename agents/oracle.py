@@ -34,7 +34,11 @@ HANDLE_MAX_FRACTION = 0.6
 """A protrusion narrower than this fraction of the part (in its wider in-plane extent) is a handle."""
 MIN_GRIP_POINTS = 2
 """Points a protrusion needs to be pinched: two give its position and the line it runs along. In the
-env's 2048-point clouds a 15 cm lever on a 1.6 m door gets 2-3 points, and a small knob none."""
+env's 2048-point clouds a 15 cm lever on a 1.6 m door gets 2-3 points, and a small knob none or one
+(a lone point is pinched as a knob if it stands `KNOB_MIN_PROUD_M` proud, see `_knob_pinches`)."""
+KNOB_MIN_PROUD_M = 0.02
+"""A lone point this far above the rest of the part is a knob, not depth noise (its std is about 3 mm
+at 1 m, so 2 cm is over 6 sigma)."""
 MAX_PINCH_WIDTH_M = 0.06
 """The Panda's fingers open 8 cm; a handle must be narrower than this across its short side."""
 PART_SAMPLES = 16384
@@ -238,6 +242,9 @@ def _protrusions(points: np.ndarray, kin: KinematicModel, outward: np.ndarray) -
     for region in _with_rim(points, kin):
         h = region @ outward
         top = region[h >= h.max() - PROTRUSION_DEPTH_M]
+        if len(top) == 1 and len(region) > 1 and _proud(region, top[0], outward) >= KNOB_MIN_PROUD_M:
+            found.append(top)  # a knob seen as one point
+            continue
         if len(top) < MIN_GRIP_POINTS:
             continue
         _, _, top_ext = _in_plane_axes(top, outward)
@@ -296,6 +303,8 @@ def _pinches(region: np.ndarray, outward: np.ndarray, kin: KinematicModel,
     under = region if support is None else support  # what the fingers close on and around
     h = region @ outward
     top = region[h >= h.max() - PROTRUSION_DEPTH_M]
+    if len(top) == 1 and len(under) > 1:
+        return _knob_pinches(top[0], outward, kin, under)
     if len(top) < MIN_GRIP_POINTS:
         return []
     if _in_plane_axes(top, outward)[2].min() >= MAX_PINCH_WIDTH_M:
@@ -346,6 +355,35 @@ def _pinches(region: np.ndarray, outward: np.ndarray, kin: KinematicModel,
             grasp[:3, :3] = _frame(-outward, closing)
             grasp[:3, 3] = center + (top_h - center @ outward - depth) * outward
             out.append((grasp, top))
+    return out
+
+
+def _proud(support: np.ndarray, point: np.ndarray, outward: np.ndarray) -> float:
+    """How far `point` (3,) stands above the other points of `support` (S, 3) along `outward`, m."""
+    h = support @ outward
+    others = h[np.linalg.norm(support - point, axis=1) > 1e-9]
+    return float(point @ outward - others.max()) if len(others) else 0.0
+
+
+def _knob_pinches(point: np.ndarray, outward: np.ndarray, kin: KinematicModel,
+                  support: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Pinches of a knob seen as one `point` (3,) standing proud of `support` (S, 3): centred on it,
+    approached against `outward`, as deep under it as it stands proud (less `GRIP_GAP_M`, within
+    [`MIN_FINGER_DEPTH_M`, `FINGER_DEPTH_M`]). One point shows no direction to close along, so the
+    closing is across a revolute axis (a handle bar usually runs along its hinge), then level."""
+    closings = []
+    if kin.joint_type == "revolute":
+        closings.append(np.cross(outward, kin.axis))
+    closings.append(np.cross(outward, [0.0, 0.0, 1.0]))
+    depth = float(np.clip(_proud(support, point, outward) - GRIP_GAP_M, MIN_FINGER_DEPTH_M, FINGER_DEPTH_M))
+    out = []
+    for closing in closings:
+        if np.linalg.norm(closing) < 0.5:
+            continue
+        grasp = np.eye(4)
+        grasp[:3, :3] = _frame(-outward, closing / np.linalg.norm(closing))
+        grasp[:3, 3] = point - depth * outward
+        out.append((grasp, point[None]))
     return out
 
 

@@ -75,6 +75,22 @@ def test_a_pinch_closing_along_a_bar_is_seen_even_on_a_sparse_cloud():
     assert not _grip_continues_past_fingers(np.concatenate([bar, face]), center, outward, z, np.cross(outward, z), top, depth)
 
 
+def test_a_knob_seen_as_one_point_is_pinched_and_depth_noise_is_not():
+    # The door's face seen at 2048 points: 2 cm spacing. A knob 4.5 cm proud got one point.
+    panel, _, _, kin = door_with_bar()
+    face = panel[panel[:, 0] < -0.019][::4]
+    knob = np.array([[-0.065, 0.42, 1.0]])
+    g = ground_grasp(np.concatenate([face, knob]), kin, front=np.array([-1.0, 0.0, 0.0]))
+    assert g.kind == "handle"
+    np.testing.assert_allclose(g.grasp[:3, 2], [1.0, 0.0, 0.0], atol=1e-3)  # approach into the face
+    np.testing.assert_allclose(np.abs(g.grasp[:3, 1]), [0.0, 1.0, 0.0], atol=1e-3)  # closing across the axis
+    np.testing.assert_allclose(g.grasp[:3, 3], knob[0] + [0.021, 0.0, 0.0], atol=1e-3)  # fingers wrap its end
+    # One point 5 mm proud is depth noise: no knob there.
+    noisy = np.array([[-0.025, 0.42, 1.0]])
+    g = ground_grasp(np.concatenate([face, noisy]), kin, front=np.array([-1.0, 0.0, 0.0]))
+    assert np.linalg.norm(g.grasp[:3, 3] - noisy[0]) > 0.02
+
+
 def test_labelled_handle_points_win_over_geometry():
     panel, bar, feet, kin = door_with_bar()
     part = np.concatenate([panel, bar, feet])

@@ -8,7 +8,8 @@
    `obs_mode="aot_gt"` returns.
 3. **Grounding** (`ground_grasp`, shared with AOTNet's policy): candidate pinches of the part's
    handle (the visuals PartNet-Mobility labels `handle`, when the part has any; else what protrudes
-   along the opening direction, the front or the axis), of the whole part where it fits between the
+   along the opening direction, the front or the axis, down to a knob seen as one point that stands
+   `KNOB_MIN_PROUD_M` proud), of the whole part where it fits between the
    fingers (switches, levers), and of its free edge. The first that the open gripper reaches without
    sweeping through the object or the ground (`gripper_collisions`, a box model of the Panda hand)
    wins. Levers are pinched near their far end, thin grips at half their thickness; buttons (travel

@@ -304,7 +304,7 @@ def _pinches(region: np.ndarray, outward: np.ndarray, kin: KinematicModel,
     under = region if support is None else support  # what the fingers close on and around
     h = region @ outward
     top = region[h >= h.max() - PROTRUSION_DEPTH_M]
-    if len(top) == 1 and len(under) > 1:
+    if len(top) == 1 and len(under) > 1 and _proud(under, top[0], outward) >= KNOB_MIN_PROUD_M:
         return _knob_pinches(top[0], outward, kin, under)
     if len(top) < MIN_GRIP_POINTS:
         return []

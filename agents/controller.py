@@ -47,6 +47,8 @@ POS_SCALE = 0.1
 """Metres of TCP translation per unit of action."""
 ROT_SCALE = -0.1
 """Radians of TCP rotation per unit of action (negative: ManiSkill's sign inversion)."""
+MAX_SAG_LEAD_RAD = 0.5
+"""The largest lead angle whose chord `InteractionController._compliant_target` corrects for."""
 
 
 @dataclass(frozen=True)
@@ -370,7 +372,9 @@ class InteractionController:
 
         For a revolute joint the TCP's path is its circle about the axis; that target's radius is
         divided by cos(lead / 2), which halves how deep the straight move to it cuts inside the arc
-        (a target on the circle would shrink the radius a little every step).
+        (a target on the circle would shrink the radius a little every step). The lead is capped at
+        `MAX_SAG_LEAD_RAD` there: near the axis the lead is a large angle (1.6 rad at 5 cm), and
+        the full correction would push the grip outwards off a lever's end.
         """
         kin, c = self.kinematics, self.config.radial_compliance
         if kin.joint_type == "prismatic":
@@ -382,7 +386,7 @@ class InteractionController:
         if r_tcp < 1e-6:
             return model_target
         r = c * r_tcp + (1 - c) * kin.radius(model_target)
-        return kin.pivot + along + radial / r_tcp * r / np.cos(min(lead, 1.5) / 2)
+        return kin.pivot + along + radial / r_tcp * r / np.cos(min(lead, MAX_SAG_LEAD_RAD) / 2)
 
     def _travel_since_grasp(self, tcp: np.ndarray) -> float:
         """Joint travel since the grasp, from the TCP: its angle about the axis (or its distance along

@@ -4,7 +4,7 @@ synthetic point sets with answers worked out by hand. CPU-only, no simulator."""
 import numpy as np
 import pytest
 
-from agents.controller import InteractionController, KinematicModel, rotation_about
+from agents.controller import MAX_SAG_LEAD_RAD, InteractionController, KinematicModel, rotation_about
 from agents.oracle import _grip_continues_past_fingers, _pieces, gripper_collisions, ground_grasp
 
 
@@ -173,6 +173,9 @@ def test_a_compliant_opening_target_follows_the_tcps_radius_without_cutting_insi
     assert out[2] == pytest.approx(0.52)  # the TCP's height along the axis is kept
     half = _controller_with_compliance(0.5)._compliant_target(tcp, ctrl.kinematics.carry(ctrl._grasp0, lead)[:3, 3], lead)
     assert np.linalg.norm(half[:2]) == pytest.approx(0.325 / np.cos(lead / 2), abs=1e-9)
+    # Near the axis the lead is a large angle; the outward correction is capped there.
+    wide = ctrl._compliant_target(tcp, ctrl.kinematics.carry(ctrl._grasp0, 1.6)[:3, 3], 1.6)
+    assert np.linalg.norm(wide[:2]) == pytest.approx(0.35 / np.cos(MAX_SAG_LEAD_RAD / 2), abs=1e-9)
 
 
 def test_a_compliant_prismatic_target_moves_part_way_to_the_tcps_line():

@@ -243,8 +243,8 @@ def _protrusions(points: np.ndarray, kin: KinematicModel, outward: np.ndarray) -
     for region in _with_rim(points, kin):
         h = region @ outward
         top = region[h >= h.max() - PROTRUSION_DEPTH_M]
-        if len(top) == 1 and len(region) > 1 and _proud(region, top[0], outward) >= KNOB_MIN_PROUD_M:
-            found.append(top)  # a knob seen as one point
+        if len(top) == 1:
+            found.append(top)  # maybe a knob seen as one point: `_pinches` judges how proud it stands
             continue
         if len(top) < MIN_GRIP_POINTS:
             continue
@@ -304,8 +304,9 @@ def _pinches(region: np.ndarray, outward: np.ndarray, kin: KinematicModel,
     under = region if support is None else support  # what the fingers close on and around
     h = region @ outward
     top = region[h >= h.max() - PROTRUSION_DEPTH_M]
-    if len(top) == 1 and len(under) > 1 and _proud(under, top[0], outward) >= KNOB_MIN_PROUD_M:
-        return _knob_pinches(top[0], outward, kin, under)
+    if len(top) == 1:
+        proud = _proud(under, top[0], outward)
+        return _knob_pinches(top[0], proud, outward, kin) if proud >= KNOB_MIN_PROUD_M else []
     if len(top) < MIN_GRIP_POINTS:
         return []
     if _in_plane_axes(top, outward)[2].min() >= MAX_PINCH_WIDTH_M:
@@ -366,17 +367,17 @@ def _proud(support: np.ndarray, point: np.ndarray, outward: np.ndarray) -> float
     return float(point @ outward - others.max()) if len(others) else 0.0
 
 
-def _knob_pinches(point: np.ndarray, outward: np.ndarray, kin: KinematicModel,
-                  support: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
-    """Pinches of a knob seen as one `point` (3,) standing proud of `support` (S, 3): centred on it,
-    approached against `outward`, as deep under it as it stands proud (less `GRIP_GAP_M`, within
+def _knob_pinches(point: np.ndarray, proud: float, outward: np.ndarray,
+                  kin: KinematicModel) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Pinches of a knob seen as one `point` (3,) standing `proud` m above the rest of the part: centred
+    on it, approached against `outward`, as deep under it as it stands proud (less `GRIP_GAP_M`, within
     [`MIN_FINGER_DEPTH_M`, `FINGER_DEPTH_M`]). One point shows no direction to close along, so the
     closing is across a revolute axis (a handle bar usually runs along its hinge), then level."""
     closings = []
     if kin.joint_type == "revolute":
         closings.append(np.cross(outward, kin.axis))
     closings.append(np.cross(outward, [0.0, 0.0, 1.0]))
-    depth = float(np.clip(_proud(support, point, outward) - GRIP_GAP_M, MIN_FINGER_DEPTH_M, FINGER_DEPTH_M))
+    depth = float(np.clip(proud - GRIP_GAP_M, MIN_FINGER_DEPTH_M, FINGER_DEPTH_M))
     out = []
     for closing in closings:
         if np.linalg.norm(closing) < 0.5:

@@ -367,6 +367,14 @@ class AOTEnv(BaseEnv):
         m = self.target_link._objs[0].entity_pose.to_transformation_matrix()
         return torch.as_tensor(m, dtype=torch.float32, device=self.device)[None]
 
+    def _raw_pose(self, link) -> torch.Tensor:
+        """(B, 7) world pose of a link: position and (w, x, y, z) quaternion, ManiSkill's `raw_pose`."""
+        if self.gpu_sim_enabled:
+            return link.pose.raw_pose
+        # One env on the CPU: SAPIEN's pose directly, not through ManiSkill's batched `Pose`.
+        pose = link._objs[0].entity_pose
+        return torch.tensor([[*pose.p, *pose.q]], dtype=torch.float32, device=self.device)
+
     def _tcp_to_part_distance(self) -> torch.Tensor:
         """(B,) distance from the TCP to the nearest of the part's sample points.
 
@@ -556,7 +564,7 @@ class AOTEnv(BaseEnv):
         if not hasattr(self, "_finger_contact"):  # before the first control step of the env
             self._finger_contact = self._contacts()[0]
         obs = dict(
-            tcp_pose=tcp.pose.raw_pose,
+            tcp_pose=self._raw_pose(tcp),
             tcp_velocity=torch.cat([tcp.linear_velocity, tcp.angular_velocity], dim=-1),
             gripper_opening=qpos[:, 6:8].sum(dim=-1, keepdim=True),
             finger_contact=self._finger_contact.float(),
@@ -565,8 +573,12 @@ class AOTEnv(BaseEnv):
             return obs
         obs |= self._episode_obs_cache if self._episode_obs_cache is not None else self._episode_obs()
         if self.aot_obs_mode == "raw_jp":
-            obs["part_pose"] = self.target_link.pose.raw_pose
+            obs["part_pose"] = self._raw_pose(self.target_link)
         return obs
+
+    def episode_obs_keys(self) -> tuple[str, ...]:
+        """The observation keys fixed for an episode (see `_episode_obs`)."""
+        return tuple(self._episode_obs_cache if self._episode_obs_cache is not None else self._episode_obs())
 
     def _episode_obs(self) -> dict[str, torch.Tensor]:
         """The entries fixed for an episode (goal clouds, joint spec, AOT vector), tiled to (B, ...).

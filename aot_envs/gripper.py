@@ -97,6 +97,15 @@ class LeanEEDeltaPoseController(PDEEPoseController):
             return None
         return torch.as_tensor(result[controlled], dtype=torch.float32, device=self.device)[None]
 
+    def set_drive_targets(self, targets: torch.Tensor):
+        """(1, dof) joint targets onto the physx joints: ManiSkill's `set_joint_drive_targets` without
+        its per-joint tensor conversions and checks (the same float32 values)."""
+        if not self._takes_lean_path():
+            return super().set_drive_targets(targets)
+        values = targets.detach().cpu().numpy().astype(np.float32).reshape(-1)
+        for joint, value in zip(self.joints, values):
+            joint._objs[0].drive_target = value[None]
+
     def set_action(self, action: torch.Tensor):
         if not self._takes_lean_path():
             return super().set_action(action)

@@ -25,6 +25,7 @@ being on its border), so every observation is inside its space.
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass
 
 import gymnasium as gym
@@ -90,10 +91,14 @@ def observation_space(obs_mode: str, num_points: int, aot_dim: int | None = None
     return gym.spaces.Dict(spaces)
 
 
-def clip_to_space(obs: dict[str, np.ndarray], space: gym.spaces.Dict) -> dict[str, np.ndarray]:
-    """Cast to float32, replace non-finite values by 0 and clip into the space's bounds."""
+def clip_to_space(obs: dict[str, np.ndarray], space: gym.spaces.Dict,
+                  keys: Iterable[str] | None = None) -> dict[str, np.ndarray]:
+    """Cast to float32, replace non-finite values by 0 and clip into the space's bounds; only `keys`
+    (in the space's order) when given, else every key of the space."""
     out = {}
-    for key, sub in space.spaces.items():
+    keys = space.spaces.keys() if keys is None else [k for k in space.spaces if k in set(keys)]
+    for key in keys:
+        sub = space.spaces[key]
         x = np.asarray(obs[key], dtype=np.float32).reshape(sub.shape)
         finite = np.isfinite(x)
         if not finite.all():  # rare: only then pay for the masked copy

@@ -61,8 +61,16 @@ class AOTGymEnv(gym.Env):
         self.action_space = gym.spaces.Box(space.low.astype(np.float32), space.high.astype(np.float32), dtype=np.float32)
 
     # ------------------------------------------------------------------------------------------ #
-    def _obs(self, obs: dict) -> dict[str, np.ndarray]:
-        return clip_to_space({k: v[0].cpu().numpy() for k, v in obs.items()}, self.observation_space)
+    def _obs(self, obs: dict, episode_start: bool = False) -> dict[str, np.ndarray]:
+        """Unbatched numpy observation inside the space. The entries fixed for an episode (goal
+        clouds, joint spec, AOT vector) are clipped once at reset and copied after that: clipping the
+        two (N, 3) clouds every step was a tenth of the step time."""
+        if episode_start:
+            static = self.sim_env.episode_obs_keys()
+            self._episode_obs = clip_to_space({k: obs[k][0].cpu().numpy() for k in static}, self.observation_space, static)
+        dynamic = [k for k in self.observation_space.spaces if k not in self._episode_obs]
+        out = clip_to_space({k: obs[k][0].cpu().numpy() for k in dynamic}, self.observation_space, dynamic)
+        return {k: out[k] if k in out else self._episode_obs[k].copy() for k in self.observation_space.spaces}
 
     def _info(self, info: dict) -> dict[str, Any]:
         inst = self.sim_env.instance
@@ -91,7 +99,7 @@ class AOTGymEnv(gym.Env):
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)  # ManiSkill never seeds gymnasium's np_random
         obs, info = self.sim_env.reset(seed=seed, options=options)
-        return self._obs(obs), self._info(info)
+        return self._obs(obs, episode_start=True), self._info(info)
 
     def step(self, action):
         action = self.validate_action(action)

@@ -109,6 +109,23 @@ def test_observations_are_in_space_and_info_has_the_required_keys(jp_env):
     assert jp_env.observation_space.contains(obs2) and 0.0 <= reward <= 1.0
 
 
+def test_step_observations_match_maniskills_poses_and_keep_the_episode_entries(jp_env):
+    # Poses are read through SAPIEN directly on the CPU, and the episode-fixed entries are clipped
+    # once at reset: both must read as ManiSkill's own values, and a caller editing one step's
+    # observation must not change the next.
+    obs0, _ = jp_env.reset(seed=4)
+    sim = jp_env.unwrapped.sim_env
+    rng = np.random.RandomState(4)
+    for _ in range(4):
+        obs0["cloud_initial"][:] = 0.0
+        obs, _, _, _, _ = jp_env.step(rng.uniform(-1, 1, 7).astype(np.float32))
+        np.testing.assert_allclose(obs["tcp_pose"], sim.agent.tcp.pose.raw_pose[0].numpy(), atol=1e-6)
+        np.testing.assert_allclose(obs["part_pose"], sim.target_link.pose.raw_pose[0].numpy(), atol=1e-6)
+        np.testing.assert_array_equal(obs["cloud_initial"], np.clip(sim.cloud_initial, -5, 5))
+        np.testing.assert_array_equal(obs["joint_axis"], sim.joint_spec_world()["joint_axis"])
+        obs0 = obs
+
+
 def test_bad_actions_raise_and_out_of_range_actions_are_clipped(raw_env):
     raw_env.reset(seed=0)
     with pytest.raises(ValueError, match="NaN"):
@@ -246,6 +263,8 @@ def test_lean_ee_controller_matches_maniskills_pd_ee_delta_pose(raw_env):
         root.set_action(action)
         assert root._target_qpos.dtype == expected_qpos.dtype and root._target_qpos.shape == expected_qpos.shape
         torch.testing.assert_close(root._target_qpos, expected_qpos, atol=1e-4, rtol=0)
+        drives = torch.cat([joint.drive_target for joint in root.joints], dim=-1)  # what the physx joints hold
+        torch.testing.assert_close(drives, root._target_qpos, atol=0, rtol=0)
         pose = torch.tensor(np.concatenate([target.p, target.q]), dtype=torch.float32)[None]
         sign = torch.sign((pose[:, 3:] * expected_pose[:, 3:]).sum())  # q and -q are one rotation
         torch.testing.assert_close(pose[:, :3], expected_pose[:, :3], atol=1e-5, rtol=0)

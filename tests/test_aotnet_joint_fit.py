@@ -212,3 +212,40 @@ def test_trimmed_chamfer_gradient_matches_finite_differences():
     loss = trimmed_chamfer(a, b, 0.3).sum()
     loss.backward()
     assert a.grad.abs().sum() > 0
+
+
+def _toy_starts():
+    """Three starts (H = 3) on a 2-D landscape with several minima, and the per-start loss (H,)."""
+    starts = torch.tensor([[0.0, 0.0], [2.0, 1.0], [-3.0, -1.0]])
+    return starts, lambda p: (p[0] - torch.tensor([1.0, -2.0])).pow(2).sum(-1) + torch.sin(3 * p[0]).sum(-1)
+
+
+def test_descend_starts_is_torch_adam_and_a_kept_start_follows_its_own_path():
+    from agents.aotnet.joint_fit import descend_starts
+
+    starts, loss = _toy_starts()
+    x = starts.clone().requires_grad_(True)
+    opt = torch.optim.Adam([x], lr=0.1)
+    for _ in range(25):
+        opt.zero_grad()
+        loss([x]).sum().backward()
+        opt.step()
+    [alone] = descend_starts([starts], loss, loss, steps=25, lr=0.1, prune_after=10**9)
+    torch.testing.assert_close(alone, x.detach(), atol=0, rtol=0)
+    # Pruned to the 2 best (lowest loss) after 5 steps: the dropped start is the one ranked worst
+    # then, and the kept ones end exactly where they end without pruning.
+    [pruned] = descend_starts([starts], loss, loss, steps=25, lr=0.1, prune_after=5, keep=2)
+    [at5] = descend_starts([starts], loss, loss, steps=5, lr=0.1, prune_after=10**9)
+    kept = loss([at5]).topk(2, largest=False).indices
+    torch.testing.assert_close(pruned, alone[kept], atol=0, rtol=0)
+    assert pruned.shape == (2, 2)
+
+
+def test_descend_starts_leaves_a_parameter_the_loss_ignores():
+    from agents.aotnet.joint_fit import descend_starts
+
+    starts, loss = _toy_starts()
+    ignored = torch.randn(3, 3)
+    moved, same = descend_starts([starts, ignored], loss, loss, steps=5, lr=0.1)
+    torch.testing.assert_close(same, ignored, atol=0, rtol=0)
+    assert (moved - starts).abs().min() > 0

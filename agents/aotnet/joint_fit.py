@@ -31,6 +31,8 @@ Priors choose:
 
 from __future__ import annotations
 
+import math
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 
 import torch
@@ -161,36 +163,82 @@ def _starts(kind: str, source: Tensor, target: Tensor, guess: tuple[Tensor, Tens
     return vector, pivot
 
 
+PRUNE_AFTER = 5
+"""Adam steps after which a multi-start fit keeps only its KEEP_STARTS best starts (`descend_starts`)."""
+KEEP_STARTS = 8
+"""Starts a multi-start fit descends after PRUNE_AFTER steps. On the procedural train split's 68
+instances, pruning to 8 after 5 of 40 steps left every joint type and all but one axis (a switch
+already mis-fitted) as without pruning, and took the fit from 1.0 s to 0.4 s (docs/aotnet.md)."""
+ADAM_BETAS, ADAM_EPS = (0.9, 0.999), 1e-8
+"""torch.optim.Adam's defaults."""
+
+
 @torch.enable_grad()  # a descent, also when called under no_grad (a torchrl collector)
+def descend_starts(params: list[Tensor], loss: Callable[[list[Tensor]], Tensor],
+                   rank: Callable[[list[Tensor]], Tensor], steps: int, lr: float,
+                   prune_after: int = PRUNE_AFTER, keep: int = KEEP_STARTS) -> list[Tensor]:
+    """Adam on H independent starts: params, tensors (H, ...) whose row h is start h; loss(params) and
+    rank(params) give (H,) (the loss is descended; the rank, lower is better, chooses the starts to
+    keep). After `prune_after` steps only the `keep` best starts go on, with their Adam state, so a
+    kept start follows the path it would have followed alone (the same arithmetic as
+    torch.optim.Adam), at a fraction of the cost. Returns the final params (K, ...), detached."""
+    params = [x.detach().clone() for x in params]
+    first = [torch.zeros_like(x) for x in params]  # Adam's moment estimates
+    second = [torch.zeros_like(x) for x in params]
+    b1, b2 = ADAM_BETAS
+    for step in range(1, steps + 1):
+        if step == prune_after + 1 and len(params[0]) > keep:
+            with torch.no_grad():
+                best = rank(params).topk(keep, largest=False).indices
+            params, first, second = ([x[best] for x in xs] for xs in (params, first, second))
+        for x in params:
+            x.requires_grad_(True)
+        grads = torch.autograd.grad(loss(params).sum(), params, allow_unused=True)
+        with torch.no_grad():
+            for x, g, m, v in zip(params, grads, first, second):
+                x.requires_grad_(False)
+                if g is None:  # a param the loss ignores (a prismatic fit's pivots) stays put
+                    continue
+                m.lerp_(g, 1 - b1)
+                v.mul_(b2).addcmul_(g, g, value=1 - b2)
+                denom = (v.sqrt() / (1 - b2 ** step) ** 0.5).add_(ADAM_EPS)  # torch.optim.Adam's order
+                x.addcdiv_(m, denom, value=-lr / (1 - b1 ** step))
+    return params
+
+
+@torch.no_grad()
+def _score(kind: str, vector: Tensor, pivot: Tensor, source: Tensor, target: Tensor, trim: float
+           ) -> tuple[Tensor, Tensor]:
+    """(cost (H,), score (H,)): each start's trimmed Chamfer, and that plus the priors that rank the
+    starts (attachment and angle for revolute, length for prismatic; module docstring)."""
+    cost = trimmed_chamfer(move(kind, vector, pivot, source), target, trim)
+    if kind == "revolute":
+        axes = vector / vector.norm(dim=-1, keepdim=True).clamp_min(1e-9)
+        score = (cost + ATTACH_WEIGHT * axis_distance(torch.cat([source, target]), pivot, axes)
+                 + ANGLE_WEIGHT * vector.norm(dim=-1))
+    else:
+        score = cost + TRANSLATION_WEIGHT * vector.norm(dim=-1)
+    return cost, score
+
+
 def fit_motion(kind: str, source: Tensor, target: Tensor, trim: float,
                guess: tuple[Tensor, Tensor | None, float] | None = None, steps: int = 40, lr: float = 0.02
                ) -> tuple[Tensor, Tensor, Tensor, Tensor]:
-    """Fit every start of one template moving source (N, 3) onto target (M, 3), both in normalized
-    coordinates (centred on the part, unit RMS radius). guess: an optional (axis (3,), pivot (3,) or
-    None, amount) start. Returns (vectors (H, 3), pivots (H, 3), cost (H,), score (H,)): the fitted
-    starts, their trimmed Chamfer distance, and the cost plus the attachment prior (revolute).
+    """Fit the starts of one template moving source (N, 3) onto target (M, 3), both in normalized
+    coordinates (centred on the part, unit RMS radius), by `descend_starts` on each start's trimmed
+    Chamfer (+ the prismatic length prior). guess: an optional (axis (3,), pivot (3,) or None, amount)
+    start. Returns (vectors (K, 3), pivots (K, 3), cost (K,), score (K,)) of the kept starts: their
+    trimmed Chamfer distance, and the cost plus the priors.
     """
-    vector, pivot = (x.detach().clone() for x in _starts(kind, source, target, guess))
-    params = [vector.requires_grad_(True)] + ([pivot.requires_grad_(True)] if kind == "revolute" else [])
-    opt = torch.optim.Adam(params, lr=lr)
-    for _ in range(steps):
-        loss = trimmed_chamfer(move(kind, vector, pivot, source), target, trim)
-        if kind == "prismatic":
-            loss = loss + TRANSLATION_WEIGHT * vector.norm(dim=-1)
-        loss = loss.sum()
-        opt.zero_grad()
-        loss.backward()
-        opt.step()
-    with torch.no_grad():
-        vector, pivot = vector.detach(), pivot.detach()
-        cost = trimmed_chamfer(move(kind, vector, pivot, source), target, trim)
-        if kind == "revolute":
-            axes = vector / vector.norm(dim=-1, keepdim=True).clamp_min(1e-9)
-            score = (cost + ATTACH_WEIGHT * axis_distance(torch.cat([source, target]), pivot, axes)
-                     + ANGLE_WEIGHT * vector.norm(dim=-1))
-        else:
-            score = cost + TRANSLATION_WEIGHT * vector.norm(dim=-1)
-    return vector, pivot, cost, score
+    def loss(p: list[Tensor]) -> Tensor:
+        cost = trimmed_chamfer(move(kind, p[0], p[1], source), target, trim)
+        return cost + TRANSLATION_WEIGHT * p[0].norm(dim=-1) if kind == "prismatic" else cost
+
+    def rank(p: list[Tensor]) -> Tensor:
+        return _score(kind, p[0], p[1], source, target, trim)[1]
+
+    vector, pivot = descend_starts(list(_starts(kind, source, target, guess)), loss, rank, steps, lr)
+    return vector, pivot, *_score(kind, vector, pivot, source, target, trim)
 
 
 HIDDEN_FIT_DISTANCES = (0.5, 1.0, 2.0, 3.0)
@@ -301,22 +349,17 @@ def fit_hidden_translation(part1: Tensor, cloud0: Tensor, eye: Tensor, guess: Te
     starts = torch.cat([torch.cat([basis, -basis]) * d for d in HIDDEN_FIT_DISTANCES])
     if guess is not None:
         starts = torch.cat([(guess / scale)[None], starts])
-    vector = (-starts).clone().requires_grad_(True)  # the fit moves the final points back
 
     def score(v: Tensor) -> tuple[Tensor, Tensor]:
         cost = view.hidden_fit_cost(source[None] + v[:, None], HIDDEN_CONTACT)
         return cost, cost + TRANSLATION_WEIGHT * v.norm(dim=-1)
 
-    opt = torch.optim.Adam([vector], lr=lr)
-    for _ in range(steps):
-        loss = score(vector)[1].sum()
-        opt.zero_grad()
-        loss.backward()
-        opt.step()
+    total = lambda p: score(p[0])[1]
+    [vector] = descend_starts([-starts], total, total, steps, lr)  # the fit moves the final points back
     with torch.no_grad():
         cost, total = score(vector)
         i = int(total.argmin())
-        t = -vector[i].detach()
+        t = -vector[i]
     amount = float(t.norm())
     return (t / max(amount, 1e-9)).to(dtype), amount * float(scale), float(cost[i] * scale)
 

@@ -31,7 +31,6 @@ Priors choose:
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 
@@ -355,8 +354,8 @@ def fit_hidden_translation(part1: Tensor, cloud0: Tensor, eye: Tensor, guess: Te
         cost = view.hidden_fit_cost(source[None] + v[:, None], HIDDEN_CONTACT)
         return cost, cost + TRANSLATION_WEIGHT * v.norm(dim=-1)
 
-    total = lambda p: score(p[0])[1]
-    [vector] = descend_starts([-starts], total, total, steps, lr)  # the fit moves the final points back
+    objective = lambda p: score(p[0])[1]
+    [vector] = descend_starts([-starts], objective, objective, steps, lr)  # the fit moves the final points back
     with torch.no_grad():
         cost, total = score(vector)
         i = int(total.argmin())

@@ -249,3 +249,33 @@ def test_descend_starts_leaves_a_parameter_the_loss_ignores():
     moved, same = descend_starts([starts, ignored], loss, loss, steps=5, lr=0.1)
     torch.testing.assert_close(same, ignored, atol=0, rtol=0)
     assert (moved - starts).abs().min() > 0
+
+
+def test_segmentation_neighbours_and_visibility_match_brute_force():
+    # The k-d tree searches give the exact distance-matrix answers (float64 distances, unlike
+    # float32 `cdist`, whose matrix-product form is ~1e-3 m off at these distances).
+    from agents.aotnet.segment import _cross_nearest, _self_knn, view_coordinates, visibility
+
+    g = torch.Generator().manual_seed(0)
+    a, b = torch.rand(600, 3, generator=g), torch.rand(500, 3, generator=g) + 0.1
+    exact = lambda x, y: torch.cdist(x.double(), y.double(), compute_mode="donot_use_mm_for_euclid_dist").float()
+    dist, index = _self_knn(a, 6)
+    torch.testing.assert_close(dist, exact(a, a).topk(6, largest=False).values, atol=1e-6, rtol=0)
+    assert (index[:, 0] == torch.arange(600)).all()  # itself first
+    ab, ba = _cross_nearest(a, b)
+    torch.testing.assert_close(ab, exact(a, b).min(1).values, atol=1e-6, rtol=0)
+    torch.testing.assert_close(ba, exact(a, b).min(0).values, atol=1e-6, rtol=0)
+
+    eye, tolerance = torch.tensor([0.5, -2.0, 0.5]), torch.full((600,), 0.02)
+    forward = torch.cat([a, b]).mean(0) - eye
+    forward = forward / forward.norm()
+    ray_a, depth_a = view_coordinates(a, eye, forward)
+    ray_b, depth_b = view_coordinates(b, eye, forward)
+    spacing = exact(ray_b, ray_b).topk(5, largest=False).values[:, -1].median()
+    near = exact(ray_a, ray_b) < 2.0 * spacing
+    surface = torch.where(near, depth_b[None], torch.tensor(float("inf"))).min(-1).values
+    expected = torch.zeros(600, dtype=torch.int64)
+    expected[depth_a < surface - tolerance] = 1
+    expected[depth_a > surface + tolerance] = -1
+    got = visibility(a, b, eye, tolerance)
+    assert (got == expected).all() and set(got.tolist()) == {-1, 0, 1}

@@ -96,8 +96,10 @@ def clip_to_space(obs: dict[str, np.ndarray], space: gym.spaces.Dict,
     """Cast to float32, replace non-finite values by 0 and clip into the space's bounds; only `keys`
     (in the space's order) when given, else every key of the space."""
     out = {}
-    keys = space.spaces.keys() if keys is None else [k for k in space.spaces if k in set(keys)]
-    for key in keys:
+    if keys is not None:
+        wanted = set(keys)
+        keys = [k for k in space.spaces if k in wanted]
+    for key in space.spaces if keys is None else keys:
         sub = space.spaces[key]
         x = np.asarray(obs[key], dtype=np.float32).reshape(sub.shape)
         finite = np.isfinite(x)

@@ -57,6 +57,7 @@ class AOTGymEnv(gym.Env):
         )
         aot_dim = aot_vector_layout().dim if obs_mode in ("aot_gt", "aot") else None
         self.observation_space = observation_space(obs_mode, num_points, aot_dim)
+        self._fixed_obs: dict[str, np.ndarray] = {}  # filled at reset (`_obs`)
         space = self.sim_env.single_action_space
         self.action_space = gym.spaces.Box(space.low.astype(np.float32), space.high.astype(np.float32), dtype=np.float32)
 
@@ -67,10 +68,10 @@ class AOTGymEnv(gym.Env):
         two (N, 3) clouds every step was a tenth of the step time."""
         if episode_start:
             static = self.sim_env.episode_obs_keys()
-            self._episode_obs = clip_to_space({k: obs[k][0].cpu().numpy() for k in static}, self.observation_space, static)
-        dynamic = [k for k in self.observation_space.spaces if k not in self._episode_obs]
+            self._fixed_obs = clip_to_space({k: obs[k][0].cpu().numpy() for k in static}, self.observation_space, static)
+        dynamic = [k for k in self.observation_space.spaces if k not in self._fixed_obs]
         out = clip_to_space({k: obs[k][0].cpu().numpy() for k in dynamic}, self.observation_space, dynamic)
-        return {k: out[k] if k in out else self._episode_obs[k].copy() for k in self.observation_space.spaces}
+        return {k: out[k] if k in out else self._fixed_obs[k].copy() for k in self.observation_space.spaces}
 
     def _info(self, info: dict) -> dict[str, Any]:
         inst = self.sim_env.instance

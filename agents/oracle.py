@@ -137,6 +137,14 @@ def _frame(approach: np.ndarray, closing: np.ndarray) -> np.ndarray:
     return np.stack([np.cross(y, z), y, z], axis=1)
 
 
+def _grasp_pose(approach: np.ndarray, closing: np.ndarray, position: np.ndarray) -> np.ndarray:
+    """(4, 4) TCP pose at `position` (3,) with the `_frame` of approach and closing."""
+    grasp = np.eye(4)
+    grasp[:3, :3] = _frame(approach, closing)
+    grasp[:3, 3] = position
+    return grasp
+
+
 def _in_plane_axes(points: np.ndarray, normal: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """PCA of points projected on the plane normal to `normal`: (long axis, short axis, extents (2,))."""
     flat = points - np.outer(points @ normal, normal)
@@ -353,9 +361,7 @@ def _pinches(region: np.ndarray, outward: np.ndarray, kin: KinematicModel,
             if _grip_continues_past_fingers(under, center, outward, closing, grip,
                                             top_h, depth):
                 continue
-            grasp = np.eye(4)
-            grasp[:3, :3] = _frame(-outward, closing)
-            grasp[:3, 3] = center + (top_h - center @ outward - depth) * outward
+            grasp = _grasp_pose(-outward, closing, center + (top_h - center @ outward - depth) * outward)
             out.append((grasp, top))
     return out
 
@@ -382,9 +388,7 @@ def _knob_pinches(point: np.ndarray, proud: float, outward: np.ndarray,
     for closing in closings:
         if np.linalg.norm(closing) < 0.5:
             continue
-        grasp = np.eye(4)
-        grasp[:3, :3] = _frame(-outward, closing / np.linalg.norm(closing))
-        grasp[:3, 3] = point - depth * outward
+        grasp = _grasp_pose(-outward, closing / np.linalg.norm(closing), point - depth * outward)
         out.append((grasp, point[None]))
     return out
 
@@ -413,9 +417,8 @@ def _hooks(region: np.ndarray, outward: np.ndarray, kin: KinematicModel,
         return []
     top_h, thickness = found
     behind = top.mean(0) + ((top @ force).min() - top.mean(0) @ force - HOOK_CLEARANCE_M) * force
-    grasp = np.eye(4)
-    grasp[:3, :3] = _frame(-outward, closing)
-    grasp[:3, 3] = behind + (top_h - behind @ outward - np.clip(thickness / 2, MIN_FINGER_DEPTH_M, FINGER_DEPTH_M)) * outward
+    depth = np.clip(thickness / 2, MIN_FINGER_DEPTH_M, FINGER_DEPTH_M)
+    grasp = _grasp_pose(-outward, closing, behind + (top_h - behind @ outward - depth) * outward)
     return [(grasp, top)]
 
 
@@ -461,9 +464,7 @@ def ground_grasp(points: np.ndarray, kin: KinematicModel, front: np.ndarray | No
         long_axis, short_axis, _ = _in_plane_axes(points, force)
         sweep = ControllerConfig().pregrasp_distance
         for closing in (short_axis, long_axis, np.cross(force, [0.0, 0.0, 1.0])):
-            grasp = np.eye(4)
-            grasp[:3, :3] = _frame(force, closing)
-            grasp[:3, 3] = face.mean(0)
+            grasp = _grasp_pose(force, closing, face.mean(0))
             if gripper_collisions(grasp, np.zeros((0, 3)), sweep) == 0:  # the hand clears the ground
                 break
         return GroundedGrasp(grasp, "press", face, "button")
@@ -543,9 +544,7 @@ def _edge_grasp(points: np.ndarray, kin: KinematicModel, outward: np.ndarray) ->
     edge = points[d >= d.max() - 0.02]
     center = edge.mean(0)
     center = center - radial * 0.01  # finger pads 1 cm onto the panel
-    grasp = np.eye(4)
-    grasp[:3, :3] = _frame(-radial, outward)
-    grasp[:3, 3] = center
+    grasp = _grasp_pose(-radial, outward, center)
     return GroundedGrasp(grasp, "grasp", edge, "edge")
 
 

@@ -51,7 +51,8 @@ def _self_knn(cloud: Tensor, k: int) -> tuple[Tensor, Tensor]:
     """Distances and indices (N, k') of the k' = min(k, N) nearest points of cloud (N, 3), itself first
     (a k-d tree: exact, and several times faster than the (N, N) distance matrix at N = 2048)."""
     k = min(k, cloud.shape[0])
-    dist, index = cKDTree(cloud.double().numpy()).query(cloud.double().numpy(), k=k)
+    points = cloud.double().numpy()
+    dist, index = cKDTree(points).query(points, k=k)
     dist, index = dist.reshape(len(cloud), k), index.reshape(len(cloud), k)
     return torch.as_tensor(dist, dtype=cloud.dtype), torch.as_tensor(index, dtype=torch.long)
 
@@ -100,8 +101,9 @@ def visibility(points: Tensor, other: Tensor, eye: Tensor, tolerance: Tensor, k:
     forward = forward / forward.norm().clamp_min(1e-9)
     ray_p, depth_p = view_coordinates(points, eye, forward)
     ray_o, depth_o = view_coordinates(other, eye, forward)
-    tree_o = cKDTree(ray_o.double().numpy())  # k-d trees: exact, and ~7x faster than (N, M) distance matrices
-    kth = tree_o.query(ray_o.double().numpy(), k=min(k + 1, len(other)))[0].reshape(len(other), -1)[:, -1]
+    rays_o = ray_o.double().numpy()
+    tree_o = cKDTree(rays_o)  # k-d trees: exact, and ~7x faster than (N, M) distance matrices
+    kth = tree_o.query(rays_o, k=min(k + 1, len(other)))[0].reshape(len(other), -1)[:, -1]
     spacing = float(torch.as_tensor(kth).median())
     # The nearest surface of other along each ray: the least depth of other's rays within the radius.
     pairs = cKDTree(ray_p.double().numpy()).sparse_distance_matrix(tree_o, ray_factor * spacing, output_type="ndarray")

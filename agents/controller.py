@@ -23,7 +23,9 @@ It never reads simulator state. Its stages:
 5. slips (no finger contact, or the fingers closed on nothing, for `slip_steps` steps) send it back
    to `pregrasp` with the grasp carried to where the part was last held (at most `max_regrasps`);
    if that regrasp closes on nothing, the part fell or sprang back when let go, and the next one
-   goes to the initial grasp;
+   goes to the initial grasp. A grasp that loses the part before moving it `fallback_progress_m`
+   (or that closes on nothing at once) is not retried: the next of the `fallbacks`, if any, is
+   tried instead, carried to where the part is (the same pinch would fail the same way);
 6. `done` once the estimated travel reaches `goal_fraction` of the joint's travel: it holds still.
 
 `mode="press"` is for buttons with a few millimetres of travel: fingers closed, the TCP pushes
@@ -47,6 +49,8 @@ POS_SCALE = 0.1
 """Metres of TCP translation per unit of action."""
 ROT_SCALE = -0.1
 """Radians of TCP rotation per unit of action (negative: ManiSkill's sign inversion)."""
+MIN_LEVER_M = 0.05
+"""Revolute travel and arc length convert at a radius of at least this (a grasp at the hub turns the part)."""
 MAX_SAG_LEAD_RAD = 0.5
 """The largest lead angle whose chord `InteractionController._compliant_target` corrects for."""
 
@@ -150,6 +154,16 @@ def rotation_log(rot: np.ndarray) -> np.ndarray:
     return v / (2 * np.sin(angle)) * angle
 
 
+def _checked_grasp(grasp, mode: str) -> np.ndarray:
+    """A grasp pose as a finite (4, 4) float64 array, with a valid mode."""
+    if mode not in ("grasp", "press", "hook"):
+        raise ValueError(f"mode must be 'grasp', 'press' or 'hook', got {mode!r}")
+    grasp = np.asarray(grasp, np.float64)
+    if grasp.shape != (4, 4) or not np.isfinite(grasp).all():
+        raise ValueError("grasp must be a finite (4, 4) pose")
+    return grasp
+
+
 def tcp_matrix(obs: dict) -> np.ndarray:
     """The TCP pose of an observation as a (4, 4) matrix."""
     pose = np.asarray(obs["tcp_pose"], np.float64).reshape(-1)
@@ -186,6 +200,9 @@ class ControllerConfig:
     """A revolute grasp nearer the axis than this (m) measures travel from the TCP's turn, not its arc."""
     press_depth_factor: float = 2.0
     """A press pushes this many times the travel past the grasp point."""
+    fallback_progress_m: float = 0.02
+    """A grasp that loses the part before moving it this far (m of arc at the grasp) is replaced by
+    the next fallback grasp rather than retried."""
     radial_compliance: float = 0.5
     """How far the opening target follows the TCP's own path rather than the model's (0: the model's
     path, rigid; 1: the TCP's); see `InteractionController._compliant_target`."""
@@ -200,13 +217,14 @@ class InteractionController:
     mode: str = "grasp"
     """`grasp` (pinch and pull), `press` (buttons) or `hook` (drag an edge with closed fingers)."""
     config: ControllerConfig = field(default_factory=ControllerConfig)
+    fallbacks: list = field(default_factory=list)
+    """Other grasps to try, in order, as (pose (4, 4), mode) at the part's initial state, when one fails
+    before moving the part (see the module docstring, 5)."""
 
     def __post_init__(self):
-        if self.mode not in ("grasp", "press", "hook"):
-            raise ValueError(f"mode must be 'grasp', 'press' or 'hook', got {self.mode!r}")
-        self.grasp = np.asarray(self.grasp, np.float64)
-        if self.grasp.shape != (4, 4) or not np.isfinite(self.grasp).all():
-            raise ValueError("grasp must be a finite (4, 4) pose")
+        self.grasp = _checked_grasp(self.grasp, self.mode)
+        self.fallbacks = [(_checked_grasp(g, m), m) for g, m in self.fallbacks]
+        self.fallbacks_used = 0
         self.stage = "pregrasp"
         self.stage_steps = 0
         self.regrasps = 0
@@ -235,7 +253,24 @@ class InteractionController:
         angle = lambda g: np.linalg.norm(rotation_log(g[:3, :3] @ tcp[:3, :3].T))
         if angle(flipped) < angle(self.grasp):
             self.grasp = flipped
-            self._grasp0 = flipped.copy()
+            self._grasp0[:3, :2] *= -1  # the half turn commutes with carrying the pose along the joint
+
+    def _try_next_grasp(self, tcp: np.ndarray) -> np.ndarray:
+        """Switch to the next fallback grasp, carried to the part's estimated travel; the action
+        that backs off to approach it."""
+        grasp, self.mode = self.fallbacks.pop(0)
+        self.fallbacks_used += 1
+        self._grasp0 = grasp.copy()
+        self.grasp = self.kinematics.carry(grasp, self._travel)
+        self._pick_symmetric_grasp(tcp)
+        self._set_stage("pregrasp")
+        return self._move_to(tcp, self._offset(tcp, -self.config.pregrasp_distance), 1.0)
+
+    def _arc_m(self, travel: float) -> float:
+        """Joint travel (rad or m) as metres moved at the grasp."""
+        if self.kinematics.joint_type == "revolute":
+            travel *= max(self.kinematics.radius(self._grasp0[:3, 3]), MIN_LEVER_M)
+        return abs(travel)
 
     def _goal(self) -> float:
         return self.config.goal_fraction * self.kinematics.travel
@@ -306,6 +341,11 @@ class InteractionController:
             return self._move_to(tcp, target, open_gripper)
 
         if self.stage == "close":
+            if self.stage_steps >= cfg.close_steps and self._closed_on_nothing(obs) and self.fallbacks \
+                    and self._arc_m(self._travel) < cfg.fallback_progress_m and self.regrasps < cfg.max_regrasps:
+                # A grasp of the unmoved part closed on nothing: nothing there to pinch. Try the next.
+                self.regrasps += 1
+                return self._try_next_grasp(tcp)
             if self.stage_steps >= cfg.close_steps and self._closed_on_nothing(obs) and self._travel > 0 \
                     and self.regrasps < cfg.max_regrasps:
                 # A regrasp where the part was last held found nothing: it fell or sprang back
@@ -348,15 +388,18 @@ class InteractionController:
         else:
             self._slip += 1
             if self._slip >= cfg.slip_steps and self.regrasps < cfg.max_regrasps:
-                # Back off and grasp the part where it was last held.
+                # Back off and grasp the part where it was last held, or if this grasp never moved
+                # it, try the next grasp there.
                 self.regrasps += 1
                 self._travel = self._last_held_travel()
+                if self.fallbacks and self._arc_m(self._travel - self._travel_at_grasp) < cfg.fallback_progress_m:
+                    return self._try_next_grasp(tcp)
                 self.grasp = kin.carry(self._grasp0, self._travel)
                 self._set_stage("pregrasp")
                 return self._move_to(tcp, self._offset(tcp, -cfg.pregrasp_distance), 1.0 if self.mode == "grasp" else -1.0)
         lead = cfg.step
         if kin.joint_type == "revolute":
-            lead = cfg.step / max(kin.radius(tcp[:3, 3]), 0.05)
+            lead = cfg.step / max(kin.radius(tcp[:3, 3]), MIN_LEVER_M)
         target = kin.carry(self._grasp0, self._travel + lead)
         target[:3, 3] = self._compliant_target(tcp[:3, 3], target[:3, 3], lead)
         if self._holding(obs):

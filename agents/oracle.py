@@ -440,17 +440,41 @@ def _pieces(points: np.ndarray) -> list[np.ndarray]:
 
 def ground_grasp(points: np.ndarray, kin: KinematicModel, front: np.ndarray | None = None,
                  obstacles: np.ndarray | None = None, handle_points: np.ndarray | None = None) -> GroundedGrasp:
-    """A grasp on the part from its surface points (M, 3), its joint and the horizontal direction
-    its object faces (`AOTEnv.front`; see the module docstring). `obstacles` (K, 3): points of the
-    rest of the object. `handle_points` (H, 3): points of the part known to be its handle (the
+    """The best of `ground_grasps`."""
+    return ground_grasps(points, kin, front, obstacles, handle_points)[0]
+
+
+DISTINCT_GRASP_M = 0.03
+"""Two grasps whose positions lie closer than this, with approaches within acos(`DISTINCT_APPROACH_COS`),
+are the same attempt: a fallback must differ by more (the next pinch 1 cm along the same bar fails
+the way the first did)."""
+DISTINCT_APPROACH_COS = 0.7
+
+
+def drop_repeats(grasps: list[GroundedGrasp]) -> list[GroundedGrasp]:
+    """`grasps` without those that repeat an earlier one (`DISTINCT_GRASP_M`), order kept."""
+    kept: list[GroundedGrasp] = []
+    for g in grasps:
+        if all(np.linalg.norm(g.grasp[:3, 3] - k.grasp[:3, 3]) >= DISTINCT_GRASP_M
+               or g.grasp[:3, 2] @ k.grasp[:3, 2] < DISTINCT_APPROACH_COS for k in kept):
+            kept.append(g)
+    return kept
+
+
+def ground_grasps(points: np.ndarray, kin: KinematicModel, front: np.ndarray | None = None,
+                  obstacles: np.ndarray | None = None, handle_points: np.ndarray | None = None) -> list[GroundedGrasp]:
+    """Grasps on the part, best first, from its surface points (M, 3), its joint and the horizontal
+    direction its object faces (`AOTEnv.front`; see the module docstring). `obstacles` (K, 3): points
+    of the rest of the object. `handle_points` (H, 3): points of the part known to be its handle (the
     oracle's labelled visuals), tried first.
 
     Candidates, in order: pinches of a handle (the labelled one, then what protrudes along each
     outward direction, `_outward_directions`), of the whole part where it is small enough (a switch,
-    a lever), hooks behind the labelled handle (`_hooks`), then the part's free edge. The first the
+    a lever), hooks behind the labelled handle (`_hooks`), then the part's free edge. Those the
     gripper can reach without sweeping through the object or the ground (`gripper_collisions`) at
-    its planned depth wins, else the first it reaches backed off (`_least_obstructed_depth`), else
-    the least obstructed.
+    their planned depth come first, then those it reaches backed off (`_least_obstructed_depth`),
+    then the rest by how obstructed they are. A grasp that repeats a better one is dropped
+    (`drop_repeats`): the list is what the controller falls back on when a grasp fails.
     """
     centroid = points.mean(0)
     force = kin.force_direction(centroid)
@@ -467,7 +491,7 @@ def ground_grasp(points: np.ndarray, kin: KinematicModel, front: np.ndarray | No
             grasp = _grasp_pose(force, closing, face.mean(0))
             if gripper_collisions(grasp, np.zeros((0, 3)), sweep) == 0:  # the hand clears the ground
                 break
-        return GroundedGrasp(grasp, "press", face, "button")
+        return [GroundedGrasp(grasp, "press", face, "button")]
     directions = _outward_directions(points, kin, force, front)
     candidates: list[tuple[int, GroundedGrasp]] = []  # (kind rank, grasp)
     if handle_points is not None and len(handle_points) >= 4:
@@ -484,7 +508,7 @@ def ground_grasp(points: np.ndarray, kin: KinematicModel, front: np.ndarray | No
     blockers = points if obstacles is None or not len(obstacles) else np.concatenate([points, obstacles])
     sweep = ControllerConfig().pregrasp_distance
 
-    best, best_key = None, None
+    ranked = []
     for index, (rank, g) in enumerate(candidates):
         hits, grasp = _least_obstructed_depth(g.grasp, blockers, sweep, closed=g.mode == "hook")
         # No leverage: a pinch within a finger pad's width of a revolute axis (a faucet's hub) cannot
@@ -494,9 +518,8 @@ def ground_grasp(points: np.ndarray, kin: KinematicModel, front: np.ndarray | No
             key = (0, grasp is not g.grasp, rank, lever, index)
         else:
             key = (1, hits, rank, lever, index)
-        if best_key is None or key < best_key:
-            best, best_key = GroundedGrasp(grasp, g.mode, g.region, g.kind), key
-    return best
+        ranked.append((key, GroundedGrasp(grasp, g.mode, g.region, g.kind)))
+    return drop_repeats([g for _, g in sorted(ranked, key=lambda kg: kg[0])])
 
 
 RETREAT_STEP_M = 0.004
@@ -561,10 +584,12 @@ class Oracle:
         base = getattr(base, "unwrapped", base)
         base = getattr(base, "sim_env", base)
         kin = ground_truth_kinematics(base)
-        self.grounded = ground_grasp(part_points_world(base), kin, base.front, object_points_world(base),
-                                     handle_points_world(base))
+        grasps = ground_grasps(part_points_world(base), kin, base.front, object_points_world(base),
+                               handle_points_world(base))
+        self.grounded = grasps[0]
         self.kinematics = kin
-        self.controller = InteractionController(self.grounded.grasp, kin, mode=self.grounded.mode)
+        self.controller = InteractionController(self.grounded.grasp, kin, mode=self.grounded.mode,
+                                                fallbacks=[(g.grasp, g.mode) for g in grasps[1:]])
 
     def act(self, obs: dict) -> np.ndarray:
         if self.controller is None:
@@ -587,7 +612,8 @@ class OracleAgent(Oracle):
         return super().act(obs)
 
     def episode_metrics(self) -> dict:
-        return {"grasp_kind": self.grounded.kind, "regrasps": self.controller.regrasps}
+        return {"grasp_kind": self.grounded.kind, "regrasps": self.controller.regrasps,
+                "fallbacks_used": self.controller.fallbacks_used}
 
 
 def run_episode(env, seed: int | None = None, options: dict | None = None, max_steps: int | None = None) -> dict:

@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 
 from agents.controller import MAX_SAG_LEAD_RAD, InteractionController, KinematicModel, rotation_about
-from agents.oracle import _grip_continues_past_fingers, _pieces, gripper_collisions, ground_grasp
+from agents.oracle import (DISTINCT_GRASP_M, _grip_continues_past_fingers, _pieces, gripper_collisions, ground_grasp,
+                           ground_grasps)
 
 
 def box_surface(lo, hi, step=0.005) -> np.ndarray:
@@ -137,6 +138,79 @@ def test_regrasp_that_closes_on_nothing_returns_to_the_initial_grasp():
     assert c.stage == "pregrasp" and c.regrasps == 2
     assert c.estimated_travel == 0.0
     np.testing.assert_allclose(c.grasp, c._grasp0)
+
+
+def test_ground_grasps_ranks_distinct_grasps_best_first():
+    panel, bar, feet, kin = door_with_bar()
+    part = np.concatenate([panel, bar, feet])
+    grasps = ground_grasps(part, kin, front=np.array([-1.0, 0.0, 0.0]))
+    assert len(grasps) >= 2 and grasps[-1].kind == "edge"
+    np.testing.assert_array_equal(grasps[0].grasp, ground_grasp(part, kin, front=np.array([-1.0, 0.0, 0.0])).grasp)
+    for i, a in enumerate(grasps):  # none repeats another: apart, or approached differently
+        for b in grasps[i + 1:]:
+            assert np.linalg.norm(a.grasp[:3, 3] - b.grasp[:3, 3]) >= DISTINCT_GRASP_M or a.grasp[:3, 2] @ b.grasp[:3, 2] < 0.7
+
+
+def _empty_grip_obs(position) -> dict:
+    return dict(tcp_pose=np.r_[position, 1.0, 0, 0, 0], gripper_opening=np.array([0.0]),
+                finger_contact=np.array([0.0, 0.0]))
+
+
+def test_a_grasp_that_closes_on_nothing_hands_over_to_the_next_fallback():
+    kin = KinematicModel("revolute", np.array([0.0, 0.0, 1.0]), np.zeros(3), 1.5)
+    first, second = np.eye(4), np.eye(4)
+    first[:3, 3], second[:3, 3] = (0.3, 0.0, 0.5), (0.4, 0.0, 0.8)
+    c = InteractionController(first, kin, fallbacks=[(second, "hook")])
+    c._set_stage("close")
+    for _ in range(c.config.close_steps):
+        c.act(_empty_grip_obs(first[:3, 3]))
+    assert c.stage == "pregrasp" and c.regrasps == 1 and c.fallbacks_used == 1 and not c.fallbacks
+    assert c.mode == "hook"
+    np.testing.assert_allclose(c.grasp[:3, 3], second[:3, 3])
+    # With no fallback left, an empty close goes on to pull, as before (the slip logic takes over).
+    c._set_stage("close")
+    for _ in range(c.config.close_steps):
+        c.act(_empty_grip_obs(second[:3, 3]))
+    assert c.stage == "open"
+
+
+def test_a_slip_after_moving_the_part_regrasps_the_same_grasp_where_it_was_held():
+    kin = KinematicModel("prismatic", np.array([-1.0, 0.0, 0.0]), np.zeros(3), 0.4)
+    first, second = np.eye(4), np.eye(4)
+    first[:3, 3], second[:3, 3] = (0.3, 0.0, 0.5), (0.3, 0.2, 0.5)
+    c = InteractionController(first, kin, fallbacks=[(second, "grasp")])
+    c._set_stage("open")
+    c._held_at, c._travel_at_grasp = first[:3, 3].copy(), 0.0
+    held = dict(tcp_pose=np.r_[first[:3, 3] + [-0.05, 0, 0], 1.0, 0, 0, 0], gripper_opening=np.array([0.02]),
+                finger_contact=np.array([1.0, 1.0]))
+    c.act(held)  # 5 cm out: past `fallback_progress_m`
+    lost = _empty_grip_obs(first[:3, 3] + [-0.05, 0, 0])
+    for _ in range(c.config.slip_steps):
+        c.act(lost)
+    assert c.stage == "pregrasp" and c.fallbacks_used == 0 and len(c.fallbacks) == 1
+    np.testing.assert_allclose(c.grasp[:3, 3], first[:3, 3] + [-0.05, 0, 0])
+
+
+def test_a_slip_before_moving_the_part_tries_the_fallback_carried_to_the_parts_travel():
+    kin = KinematicModel("prismatic", np.array([-1.0, 0.0, 0.0]), np.zeros(3), 0.4)
+    first, second = np.eye(4), np.eye(4)
+    first[:3, 3], second[:3, 3] = (0.3, 0.0, 0.5), (0.3, 0.2, 0.5)
+    c = InteractionController(first, kin, fallbacks=[(second, "grasp")])
+    c._set_stage("open")
+    c._travel = c._travel_at_grasp = 0.1  # an earlier grasp opened it 10 cm
+    c._held_at = first[:3, 3] + [-0.1, 0, 0]
+    for _ in range(c.config.slip_steps):
+        c.act(_empty_grip_obs(c._held_at))
+    assert c.stage == "pregrasp" and c.fallbacks_used == 1
+    np.testing.assert_allclose(c.grasp[:3, 3], second[:3, 3] + [-0.1, 0, 0])
+
+
+def test_fallback_grasps_are_checked():
+    kin = KinematicModel("prismatic", np.array([-1.0, 0.0, 0.0]), np.zeros(3), 0.4)
+    with pytest.raises(ValueError, match="mode"):
+        InteractionController(np.eye(4), kin, fallbacks=[(np.eye(4), "shove")])
+    with pytest.raises(ValueError, match="finite"):
+        InteractionController(np.eye(4), kin, fallbacks=[(np.full((4, 4), np.nan), "grasp")])
 
 
 def _controller_with_compliance(c: float, joint: str = "revolute") -> InteractionController:

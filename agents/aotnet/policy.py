@@ -25,7 +25,7 @@ import torch
 
 from agents.aotnet.perceive import AOTNetModels, Perception, load_default_model, perceive
 from agents.controller import InteractionController, KinematicModel
-from agents.oracle import GroundedGrasp, ground_grasp
+from agents.oracle import GroundedGrasp, drop_repeats, ground_grasps
 
 MIN_TRAVEL = {"revolute": 0.2, "prismatic": 0.02}
 """Floor on the estimated travel (rad, m), so a badly estimated range still moves the part."""
@@ -110,10 +110,14 @@ class AOTNetAgent:
                              k.pivot.numpy().astype(np.float64) if k.pivot is not None else part0.mean(0),
                              max(float(k.range_estimate), MIN_TRAVEL[k.template]))
         front = _front(obs["tcp_pose"][:3], part0.mean(0))
-        grounded = ground_grasp(part0, kin, front, static if len(static) else None)
+        ranked = ground_grasps(part0, kin, front, static if len(static) else None)
+        grounded = ranked[0]
         grasp, source = choose_grasp(geometric_grasps(p), grounded, part0, kin, front)
         mode = grounded.mode if source == "cloud" else "grasp"
-        self.controller = InteractionController(grasp, kin, mode=mode)
+        # The cloud's other grasps are the fallbacks when this one fails before moving the part.
+        chosen = GroundedGrasp(grasp, mode, part0, "chosen")
+        fallbacks = [(g.grasp, g.mode) for g in drop_repeats([chosen, *ranked])[1:]]
+        self.controller = InteractionController(grasp, kin, mode=mode, fallbacks=fallbacks)
         self.perception, self.kinematics = p, kin
         self.diagnostics = {
             "estimated_joint_type": kin.joint_type,
@@ -137,4 +141,5 @@ class AOTNetAgent:
         return self.controller.act(obs)
 
     def episode_metrics(self) -> dict:
-        return dict(self.diagnostics)
+        c = self.controller
+        return self.diagnostics | ({"regrasps": c.regrasps, "fallbacks_used": c.fallbacks_used} if c else {})

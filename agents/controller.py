@@ -23,9 +23,9 @@ It never reads simulator state. Its stages:
 5. slips (no finger contact, or the fingers closed on nothing, for `slip_steps` steps) send it back
    to `pregrasp` with the grasp carried to where the part was last held (at most `max_regrasps`);
    if that regrasp closes on nothing, the part fell or sprang back when let go, and the next one
-   goes to the initial grasp. A grasp that loses the part before moving it `fallback_progress_m`
-   (or that closes on nothing at once) is not retried: the next of the `fallbacks`, if any, is
-   tried instead, carried to where the part is (the same pinch would fail the same way);
+   goes to the initial grasp. A grasp that lost the part twice without moving it
+   `fallback_progress_m` is not retried again: the next of the `fallbacks`, if any, is tried
+   instead, carried to where the part is (one failure can be chance, a nudge on the approach);
 6. `done` once the estimated travel reaches `goal_fraction` of the joint's travel: it holds still.
 
 `mode="press"` is for buttons with a few millimetres of travel: fingers closed, the TCP pushes
@@ -201,8 +201,8 @@ class ControllerConfig:
     press_depth_factor: float = 2.0
     """A press pushes this many times the travel past the grasp point."""
     fallback_progress_m: float = 0.02
-    """A grasp that loses the part before moving it this far (m of arc at the grasp) is replaced by
-    the next fallback grasp rather than retried."""
+    """A grasp that loses the part twice before moving it this far (m of arc at the grasp) is replaced
+    by the next fallback grasp."""
     radial_compliance: float = 0.5
     """How far the opening target follows the TCP's own path rather than the model's (0: the model's
     path, rigid; 1: the TCP's); see `InteractionController._compliant_target`."""
@@ -225,6 +225,7 @@ class InteractionController:
         self.grasp = _checked_grasp(self.grasp, self.mode)
         self.fallbacks = [(_checked_grasp(g, m), m) for g, m in self.fallbacks]
         self.fallbacks_used = 0
+        self._idle_failures = 0  # failures of the current grasp that did not move the part
         self.stage = "pregrasp"
         self.stage_steps = 0
         self.regrasps = 0
@@ -260,6 +261,7 @@ class InteractionController:
         that backs off to approach it."""
         grasp, self.mode = self.fallbacks.pop(0)
         self.fallbacks_used += 1
+        self._idle_failures = 0
         self._grasp0 = grasp.copy()
         self.grasp = self.kinematics.carry(grasp, self._travel)
         self._pick_symmetric_grasp(tcp)
@@ -341,11 +343,6 @@ class InteractionController:
             return self._move_to(tcp, target, open_gripper)
 
         if self.stage == "close":
-            if self.stage_steps >= cfg.close_steps and self._closed_on_nothing(obs) and self.fallbacks \
-                    and self._arc_m(self._travel) < cfg.fallback_progress_m and self.regrasps < cfg.max_regrasps:
-                # A grasp of the unmoved part closed on nothing: nothing there to pinch. Try the next.
-                self.regrasps += 1
-                return self._try_next_grasp(tcp)
             if self.stage_steps >= cfg.close_steps and self._closed_on_nothing(obs) and self._travel > 0 \
                     and self.regrasps < cfg.max_regrasps:
                 # A regrasp where the part was last held found nothing: it fell or sprang back
@@ -388,12 +385,16 @@ class InteractionController:
         else:
             self._slip += 1
             if self._slip >= cfg.slip_steps and self.regrasps < cfg.max_regrasps:
-                # Back off and grasp the part where it was last held, or if this grasp never moved
-                # it, try the next grasp there.
+                # Back off and grasp the part where it was last held; a grasp that failed twice
+                # without moving the part gives way to the next fallback.
                 self.regrasps += 1
                 self._travel = self._last_held_travel()
-                if self.fallbacks and self._arc_m(self._travel - self._travel_at_grasp) < cfg.fallback_progress_m:
+                if self._arc_m(self._travel - self._travel_at_grasp) >= cfg.fallback_progress_m:
+                    self._idle_failures = 0
+                elif self._idle_failures >= 1 and self.fallbacks:
                     return self._try_next_grasp(tcp)
+                else:
+                    self._idle_failures += 1
                 self.grasp = kin.carry(self._grasp0, self._travel)
                 self._set_stage("pregrasp")
                 return self._move_to(tcp, self._offset(tcp, -cfg.pregrasp_distance), 1.0 if self.mode == "grasp" else -1.0)

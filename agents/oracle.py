@@ -584,12 +584,12 @@ class Oracle:
         base = getattr(base, "unwrapped", base)
         base = getattr(base, "sim_env", base)
         kin = ground_truth_kinematics(base)
-        grasps = ground_grasps(part_points_world(base), kin, base.front, object_points_world(base),
-                               handle_points_world(base))
-        self.grounded = grasps[0]
+        # No fallback grasps: the ground truth's best grasp is retried, not abandoned (falling back
+        # lost a real bucket handle that swings away when touched, and helped no oracle episode).
+        self.grounded = ground_grasp(part_points_world(base), kin, base.front, object_points_world(base),
+                                     handle_points_world(base))
         self.kinematics = kin
-        self.controller = InteractionController(self.grounded.grasp, kin, mode=self.grounded.mode,
-                                                fallbacks=[(g.grasp, g.mode) for g in grasps[1:]])
+        self.controller = InteractionController(self.grounded.grasp, kin, mode=self.grounded.mode)
 
     def act(self, obs: dict) -> np.ndarray:
         if self.controller is None:
@@ -612,8 +612,7 @@ class OracleAgent(Oracle):
         return super().act(obs)
 
     def episode_metrics(self) -> dict:
-        return {"grasp_kind": self.grounded.kind, "regrasps": self.controller.regrasps,
-                "fallbacks_used": self.controller.fallbacks_used}
+        return {"grasp_kind": self.grounded.kind, "regrasps": self.controller.regrasps}
 
 
 def run_episode(env, seed: int | None = None, options: dict | None = None, max_steps: int | None = None) -> dict:

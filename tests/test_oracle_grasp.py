@@ -156,22 +156,27 @@ def _empty_grip_obs(position) -> dict:
                 finger_contact=np.array([0.0, 0.0]))
 
 
-def test_a_grasp_that_closes_on_nothing_hands_over_to_the_next_fallback():
+def _fail_in_place(c: InteractionController) -> None:
+    """Close on nothing at the current grasp, then hold still until the slip logic acts."""
+    c._set_stage("close")
+    while c.stage == "close":
+        c.act(_empty_grip_obs(c.grasp[:3, 3]))
+    while c.stage == "open":
+        c.act(_empty_grip_obs(c.grasp[:3, 3]))
+
+
+def test_a_grasp_that_fails_twice_without_moving_the_part_hands_over_to_the_next_fallback():
     kin = KinematicModel("revolute", np.array([0.0, 0.0, 1.0]), np.zeros(3), 1.5)
     first, second = np.eye(4), np.eye(4)
     first[:3, 3], second[:3, 3] = (0.3, 0.0, 0.5), (0.4, 0.0, 0.8)
     c = InteractionController(first, kin, fallbacks=[(second, "hook")])
-    c._set_stage("close")
-    for _ in range(c.config.close_steps):
-        c.act(_empty_grip_obs(first[:3, 3]))
-    assert c.stage == "pregrasp" and c.regrasps == 1 and c.fallbacks_used == 1 and not c.fallbacks
+    _fail_in_place(c)  # once can be chance: the same grasp again
+    assert c.stage == "pregrasp" and c.regrasps == 1 and c.fallbacks_used == 0
+    np.testing.assert_allclose(c.grasp[:3, 3], first[:3, 3])
+    _fail_in_place(c)
+    assert c.stage == "pregrasp" and c.regrasps == 2 and c.fallbacks_used == 1 and not c.fallbacks
     assert c.mode == "hook"
     np.testing.assert_allclose(c.grasp[:3, 3], second[:3, 3])
-    # With no fallback left, an empty close goes on to pull, as before (the slip logic takes over).
-    c._set_stage("close")
-    for _ in range(c.config.close_steps):
-        c.act(_empty_grip_obs(second[:3, 3]))
-    assert c.stage == "open"
 
 
 def test_a_slip_after_moving_the_part_regrasps_the_same_grasp_where_it_was_held():
@@ -199,6 +204,7 @@ def test_a_slip_before_moving_the_part_tries_the_fallback_carried_to_the_parts_t
     c._set_stage("open")
     c._travel = c._travel_at_grasp = 0.1  # an earlier grasp opened it 10 cm
     c._held_at = first[:3, 3] + [-0.1, 0, 0]
+    c._idle_failures = 1  # and this one has already failed once without moving it
     for _ in range(c.config.slip_steps):
         c.act(_empty_grip_obs(c._held_at))
     assert c.stage == "pregrasp" and c.fallbacks_used == 1

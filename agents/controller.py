@@ -26,7 +26,7 @@ It never reads simulator state. Its stages:
    goes to the initial grasp. A grasp that lost the part twice without moving it
    `fallback_progress_m` is not retried again: the next of the `fallbacks`, if any, is tried
    instead, carried to where the part is (one failure can be chance, a nudge on the approach);
-6. `done` once the estimated travel reaches `goal_fraction` of the joint's travel: it holds still.
+6. `done` once the estimated travel reaches `goal_fraction` of the joint's travel while holding the part: it holds still.
 
 `mode="press"` is for buttons with a few millimetres of travel: fingers closed, the TCP pushes
 through the grasp point along the force direction by `press_depth_factor` times the travel.
@@ -377,7 +377,9 @@ class InteractionController:
             return self._move_to(tcp, target, -1.0)
 
         self._travel = self._travel_at_grasp + self._travel_since_grasp(tcp)
-        if self._travel >= self._goal():
+        if self._travel >= self._goal() and self._holding(obs):
+            # (Only while holding: an empty hand near a revolute axis sweeps a large angle in a few
+            # steps, and that is not the part's travel.)
             self._set_stage("done")
             return self._move_to(tcp, tcp, -1.0)
         if self._holding(obs):

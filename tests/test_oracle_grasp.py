@@ -263,3 +263,19 @@ def test_a_compliant_prismatic_target_moves_part_way_to_the_tcps_line():
     model_target = np.array([0.3, 0.0, 0.6])
     out = ctrl._compliant_target(np.array([0.32, 0.0, 0.5]), model_target, 0.08)
     np.testing.assert_allclose(out, [0.31, 0.0, 0.59], atol=1e-12)
+
+
+def test_an_empty_hand_sweeping_near_the_axis_does_not_finish_the_opening():
+    kin = KinematicModel("revolute", np.array([0.0, 0.0, 1.0]), np.zeros(3), 1.5)
+    grasp = np.eye(4)
+    grasp[:3, 3] = (0.06, 0.0, 0.5)  # 6 cm from the hinge
+    c = InteractionController(grasp, kin)
+    c._set_stage("open")
+    c._held_at, c._held_rot = grasp[:3, 3].copy(), np.eye(3)
+    swept = rotation_about(kin.axis, 1.7) @ grasp[:3, 3]  # past goal_fraction * travel
+    empty = _empty_grip_obs(swept)
+    c.act(empty)
+    assert c.estimated_travel > c.config.goal_fraction * kin.travel and c.stage == "open"
+    held = dict(empty, gripper_opening=np.array([0.02]), finger_contact=np.array([1.0, 1.0]))
+    c.act(held)
+    assert c.stage == "done"

@@ -22,11 +22,13 @@ It never reads simulator state. Its stages:
    off the part;
 5. slips (no finger contact, or the fingers closed on nothing, for `slip_steps` steps) send it back
    to `pregrasp` with the grasp carried to where the part was last held (at most `max_regrasps`);
-   if that regrasp closes on nothing, the part fell or sprang back when let go, and the next one
-   goes to the initial grasp. A grasp that lost the part twice without moving it
+   if that regrasp closes on nothing, it is tried once where the TCP last held the part (when that
+   is `hand_model_disagreement_m` away: the model is off), and then the part is presumed to have
+   fallen or sprung back when let go, and the next one goes to the initial grasp. A grasp that lost the part twice without moving it
    `fallback_progress_m` is not retried again: the next of the `fallbacks`, if any, is tried
    instead, carried to where the part is (one failure can be chance, a nudge on the approach);
-6. `done` once the estimated travel reaches `goal_fraction` of the joint's travel while holding the part: it holds still.
+6. `done` once the estimated travel reaches `goal_fraction` of the joint's travel while holding the
+   part: it holds still.
 
 `mode="press"` is for buttons with a few millimetres of travel: fingers closed, the TCP pushes
 through the grasp point along the force direction by `press_depth_factor` times the travel.
@@ -203,6 +205,9 @@ class ControllerConfig:
     fallback_progress_m: float = 0.02
     """A grasp that loses the part twice before moving it this far (m of arc at the grasp) is replaced
     by the next fallback grasp."""
+    hand_model_disagreement_m: float = 0.02
+    """A regrasp carried along the model that closes on nothing, this far from where the TCP last held
+    the part, is tried once more at the TCP's position before the part is presumed to have sprung back."""
     radial_compliance: float = 0.5
     """How far the opening target follows the TCP's own path rather than the model's (0: the model's
     path, rigid; 1: the TCP's); see `InteractionController._compliant_target`."""
@@ -235,6 +240,7 @@ class InteractionController:
         self._travel_at_grasp = 0.0
         self._travel = 0.0
         self._slip = 0
+        self._last_held_position = None  # the TCP's position when it last held the part
 
     # -------------------------------------------------------------------------------------- #
     @property
@@ -345,9 +351,17 @@ class InteractionController:
         if self.stage == "close":
             if self.stage_steps >= cfg.close_steps and self._closed_on_nothing(obs) and self._travel > 0 \
                     and self.regrasps < cfg.max_regrasps:
-                # A regrasp where the part was last held found nothing: it fell or sprang back
-                # when let go. Grasp it where it started.
                 self.regrasps += 1
+                held = self._last_held_position
+                self._last_held_position = None
+                if held is not None and np.linalg.norm(held - self.grasp[:3, 3]) > cfg.hand_model_disagreement_m:
+                    # The regrasp carried along the model found nothing where the hand last held
+                    # the part somewhere else: the model is off (a pivot a few cm out). Try there once.
+                    self.grasp[:3, 3] = held
+                    self._set_stage("pregrasp")
+                    return self._move_to(tcp, self._offset(tcp, -cfg.pregrasp_distance), 1.0)
+                # Found nothing where the part was last held: it fell or sprang back when let go.
+                # Grasp it where it started.
                 self._travel = self._travel_at_grasp = self._last_travel_held = 0.0
                 self.grasp = self._grasp0.copy()
                 self._set_stage("pregrasp")
@@ -406,7 +420,7 @@ class InteractionController:
         target = kin.carry(self._grasp0, self._travel + lead)
         target[:3, 3] = self._compliant_target(tcp[:3, 3], target[:3, 3], lead)
         if self._holding(obs):
-            self._last_travel_held = self._travel
+            self._last_travel_held, self._last_held_position = self._travel, tcp[:3, 3].copy()
         return self._move_to(tcp, target, -1.0)
 
     def _compliant_target(self, tcp_position: np.ndarray, model_target: np.ndarray, lead: float) -> np.ndarray:

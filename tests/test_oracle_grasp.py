@@ -279,3 +279,24 @@ def test_an_empty_hand_sweeping_near_the_axis_does_not_finish_the_opening():
     held = dict(empty, gripper_opening=np.array([0.02]), finger_contact=np.array([1.0, 1.0]))
     c.act(held)
     assert c.stage == "done"
+
+
+def test_an_empty_regrasp_off_where_the_hand_last_held_tries_there_once_then_the_start():
+    kin = KinematicModel("revolute", np.array([0.0, 0.0, 1.0]), np.zeros(3), 1.5)
+    grasp = np.eye(4)
+    grasp[:3, 3] = (0.3, 0.0, 0.5)
+    c = InteractionController(grasp, kin)
+    c._travel, c.regrasps = 0.6, 1
+    c.grasp = kin.carry(c._grasp0, 0.6)  # the model's idea of where the part was last held
+    held = c.grasp[:3, 3] + [0.0, 0.05, 0.0]  # the hand's: 5 cm away
+    c._last_held_position = held.copy()
+    c._set_stage("close")
+    for _ in range(c.config.close_steps):
+        c.act(_empty_grip_obs(c.grasp[:3, 3]))
+    assert c.stage == "pregrasp" and c.regrasps == 2 and c.estimated_travel == 0.6
+    np.testing.assert_allclose(c.grasp[:3, 3], held)
+    c._set_stage("close")
+    for _ in range(c.config.close_steps):
+        c.act(_empty_grip_obs(c.grasp[:3, 3]))
+    assert c.stage == "pregrasp" and c.regrasps == 3 and c.estimated_travel == 0.0
+    np.testing.assert_allclose(c.grasp, c._grasp0)

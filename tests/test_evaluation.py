@@ -122,6 +122,19 @@ def test_failures_are_blamed_on_the_first_stage_that_failed():
     assert failure_stage({"success": False}) is None  # no estimate recorded (not an AOTNet row)
 
 
+def test_the_failure_analysis_counts_stages_and_points_at_the_largest():
+    from agents.report import WHERE_TO_LOOK, failure_analysis
+
+    ok = {"policy": "aotnet", "task": "OpenDoor", "success": True}
+    wrong_type = {"policy": "aotnet", "task": "OpenDoor", "success": False, "joint_type_correct": False,
+                  "axis_error_deg": 80.0}
+    slipped = wrong_type | {"task": "TurnFaucet", "joint_type_correct": True, "axis_error_deg": 2.0}
+    text = failure_analysis({"episodes": [ok, wrong_type, wrong_type, slipped]})
+    assert "AOTNet failed 3 of 4 episodes" in text
+    assert "| perception: joint type | 2 |" in text
+    assert f"*perception: joint type* (2); the next improvement lies in {WHERE_TO_LOOK['perception: joint type']}" in text
+
+
 class Crashing(Scripted):
     def act(self, obs, info):
         raise ValueError("no grasp found")

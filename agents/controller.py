@@ -24,9 +24,10 @@ It never reads simulator state. Its stages:
    to `pregrasp` with the grasp carried to where the part was last held (at most `max_regrasps`);
    if that regrasp closes on nothing, it is tried once where the TCP last held the part (when that
    is `hand_model_disagreement_m` away: the model is off), and then the part is presumed to have
-   fallen or sprung back when let go, and the next one goes to the initial grasp. A grasp that lost the part twice without moving it
-   `fallback_progress_m` is not retried again: the next of the `fallbacks`, if any, is tried
-   instead, carried to where the part is (one failure can be chance, a nudge on the approach);
+   fallen or sprung back when let go, and the next one goes to the initial grasp. A grasp that
+   lost the part twice without moving it `fallback_progress_m` is not retried again: the next of
+   the `fallbacks`, if any, is tried instead, carried to where the part is (one failure can be
+   chance, a nudge on the approach);
 6. `done` once the estimated travel reaches `goal_fraction` of the joint's travel while holding the
    part: it holds still.
 

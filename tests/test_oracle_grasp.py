@@ -123,14 +123,20 @@ def test_rotation_travel_is_the_turn_about_the_axis():
     assert kin.rotation_travel(start, rotation_about(kin.axis, -0.2) @ start) == pytest.approx(-0.2, abs=1e-9)
 
 
-def test_regrasp_that_closes_on_nothing_returns_to_the_initial_grasp():
+def _regrasping_a_door() -> InteractionController:
+    """A controller about to close its first regrasp, carried 0.6 rad along a door's hinge."""
     kin = KinematicModel("revolute", np.array([0.0, 0.0, 1.0]), np.zeros(3), 1.5)
     grasp = np.eye(4)
     grasp[:3, 3] = (0.3, 0.0, 0.5)
     c = InteractionController(grasp, kin)
     c._travel, c.regrasps = 0.6, 1
-    c.grasp = kin.carry(c._grasp0, 0.6)  # where the part was last held
+    c.grasp = kin.carry(c._grasp0, 0.6)  # where the model says the part was last held
     c._set_stage("close")
+    return c
+
+
+def test_regrasp_that_closes_on_nothing_returns_to_the_initial_grasp():
+    c = _regrasping_a_door()
     obs = dict(tcp_pose=np.r_[c.grasp[:3, 3], 1.0, 0, 0, 0], gripper_opening=np.array([0.0]),
                finger_contact=np.array([1.0, 1.0]))
     for _ in range(c.config.close_steps):
@@ -179,12 +185,18 @@ def test_a_grasp_that_fails_twice_without_moving_the_part_hands_over_to_the_next
     np.testing.assert_allclose(c.grasp[:3, 3], second[:3, 3])
 
 
-def test_a_slip_after_moving_the_part_regrasps_the_same_grasp_where_it_was_held():
+def _pulling_drawer_with_a_fallback():
+    """A controller pulling a drawer (opens along -x) with its grasp and one fallback 20 cm aside."""
     kin = KinematicModel("prismatic", np.array([-1.0, 0.0, 0.0]), np.zeros(3), 0.4)
     first, second = np.eye(4), np.eye(4)
     first[:3, 3], second[:3, 3] = (0.3, 0.0, 0.5), (0.3, 0.2, 0.5)
     c = InteractionController(first, kin, fallbacks=[(second, "grasp")])
     c._set_stage("open")
+    return c, first, second
+
+
+def test_a_slip_after_moving_the_part_regrasps_the_same_grasp_where_it_was_held():
+    c, first, _ = _pulling_drawer_with_a_fallback()
     c._held_at, c._travel_at_grasp = first[:3, 3].copy(), 0.0
     held = dict(tcp_pose=np.r_[first[:3, 3] + [-0.05, 0, 0], 1.0, 0, 0, 0], gripper_opening=np.array([0.02]),
                 finger_contact=np.array([1.0, 1.0]))
@@ -197,11 +209,7 @@ def test_a_slip_after_moving_the_part_regrasps_the_same_grasp_where_it_was_held(
 
 
 def test_a_slip_before_moving_the_part_tries_the_fallback_carried_to_the_parts_travel():
-    kin = KinematicModel("prismatic", np.array([-1.0, 0.0, 0.0]), np.zeros(3), 0.4)
-    first, second = np.eye(4), np.eye(4)
-    first[:3, 3], second[:3, 3] = (0.3, 0.0, 0.5), (0.3, 0.2, 0.5)
-    c = InteractionController(first, kin, fallbacks=[(second, "grasp")])
-    c._set_stage("open")
+    c, first, second = _pulling_drawer_with_a_fallback()
     c._travel = c._travel_at_grasp = 0.1  # an earlier grasp opened it 10 cm
     c._held_at = first[:3, 3] + [-0.1, 0, 0]
     c._idle_failures = 1  # and this one has already failed once without moving it
@@ -282,15 +290,9 @@ def test_an_empty_hand_sweeping_near_the_axis_does_not_finish_the_opening():
 
 
 def test_an_empty_regrasp_off_where_the_hand_last_held_tries_there_once_then_the_start():
-    kin = KinematicModel("revolute", np.array([0.0, 0.0, 1.0]), np.zeros(3), 1.5)
-    grasp = np.eye(4)
-    grasp[:3, 3] = (0.3, 0.0, 0.5)
-    c = InteractionController(grasp, kin)
-    c._travel, c.regrasps = 0.6, 1
-    c.grasp = kin.carry(c._grasp0, 0.6)  # the model's idea of where the part was last held
-    held = c.grasp[:3, 3] + [0.0, 0.05, 0.0]  # the hand's: 5 cm away
+    c = _regrasping_a_door()
+    held = c.grasp[:3, 3] + [0.0, 0.05, 0.0]  # where the hand last held it: 5 cm away
     c._last_held_position = held.copy()
-    c._set_stage("close")
     for _ in range(c.config.close_steps):
         c.act(_empty_grip_obs(c.grasp[:3, 3]))
     assert c.stage == "pregrasp" and c.regrasps == 2 and c.estimated_travel == 0.6

@@ -20,7 +20,8 @@ It never reads simulator state. Its stages:
    the force direction every step); the target is compliant: it sits `radial_compliance` of the way
    from the model's path to the TCP's own, so a pivot estimated a few cm off does not pull the grip
    off the part;
-5. slips (no finger contact, or the fingers closed on nothing, for `slip_steps` steps) send it back
+5. slips (no finger contact, or the fingers closed on nothing, for `slip_steps` steps, or a part held
+   for `stall_steps` without `stall_progress_m` of progress: it is not following) send it back
    to `pregrasp` with the grasp carried to where the part was last held (at most `max_regrasps`);
    if that regrasp closes on nothing, it is tried once where the TCP last held the part (when that
    is `hand_model_disagreement_m` away: the model is off), and then the part is presumed to have
@@ -209,6 +210,11 @@ class ControllerConfig:
     hand_model_disagreement_m: float = 0.02
     """A regrasp carried along the model that closes on nothing, this far from where the TCP last held
     the part, is tried once more at the TCP's position before the part is presumed to have sprung back."""
+    stall_steps: int = 20
+    """A part held for this many steps without `stall_progress_m` of progress is not following: the
+    grasp counts as slipped."""
+    stall_progress_m: float = 0.01
+    """Progress (m of arc at the grasp) that resets the stall count."""
     radial_compliance: float = 0.5
     """How far the opening target follows the TCP's own path rather than the model's (0: the model's
     path, rigid; 1: the TCP's); see `InteractionController._compliant_target`."""
@@ -242,6 +248,7 @@ class InteractionController:
         self._travel = 0.0
         self._slip = 0
         self._last_held_position = None  # the TCP's position when it last held the part
+        self._stall_travel, self._stall_step = 0.0, 0  # the travel at the open stage's last progress, and when
 
     # -------------------------------------------------------------------------------------- #
     @property
@@ -397,10 +404,15 @@ class InteractionController:
             # steps, and that is not the part's travel.)
             self._set_stage("done")
             return self._move_to(tcp, tcp, -1.0)
-        if self._holding(obs):
+        holding = self._holding(obs)
+        if self.stage_steps == 1 or self._arc_m(self._travel - self._stall_travel) >= cfg.stall_progress_m:
+            self._stall_travel, self._stall_step = self._travel, self.stage_steps
+        # Held but not following (a pinch of a door's top edge that the door will not follow): a slip.
+        stalled = holding and self.stage_steps - self._stall_step >= cfg.stall_steps
+        if holding and not stalled:
             self._slip = 0
         else:
-            self._slip += 1
+            self._slip = cfg.slip_steps if stalled else self._slip + 1
             if self._slip >= cfg.slip_steps and self.regrasps < cfg.max_regrasps:
                 # Back off and grasp the part where it was last held; a grasp that failed twice
                 # without moving the part gives way to the next fallback.

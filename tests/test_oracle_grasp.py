@@ -302,3 +302,23 @@ def test_an_empty_regrasp_off_where_the_hand_last_held_tries_there_once_then_the
         c.act(_empty_grip_obs(c.grasp[:3, 3]))
     assert c.stage == "pregrasp" and c.regrasps == 3 and c.estimated_travel == 0.0
     np.testing.assert_allclose(c.grasp, c._grasp0)
+
+
+def test_a_held_part_that_does_not_follow_counts_as_a_slip():
+    c, first, _ = _pulling_drawer_with_a_fallback()
+    c._held_at = first[:3, 3].copy()
+    stuck = dict(tcp_pose=np.r_[first[:3, 3], 1.0, 0, 0, 0], gripper_opening=np.array([0.05]),
+                 finger_contact=np.array([1.0, 0.0]))  # fingers on something that does not move
+    for _ in range(c.config.stall_steps):
+        c.act(stuck)
+        assert c.stage == "open"
+    c.act(stuck)
+    assert c.stage == "pregrasp" and c.regrasps == 1
+    # A part that follows the hand, 1 cm a step, is never taken for stalled.
+    c, first, _ = _pulling_drawer_with_a_fallback()
+    c._held_at = first[:3, 3].copy()
+    for i in range(3 * c.config.stall_steps):
+        c.act(dict(stuck, tcp_pose=np.r_[first[:3, 3] + [-0.01 * i, 0, 0], 1.0, 0, 0, 0]))
+        if c.stage != "open":
+            break
+    assert c.stage in ("open", "done") and c.regrasps == 0

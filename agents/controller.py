@@ -399,12 +399,12 @@ class InteractionController:
             return self._move_to(tcp, target, -1.0)
 
         self._travel = self._travel_at_grasp + self._travel_since_grasp(tcp)
-        if self._travel >= self._goal() and self._holding(obs):
+        holding = self._holding(obs)
+        if self._travel >= self._goal() and holding:
             # (Only while holding: an empty hand near a revolute axis sweeps a large angle in a few
             # steps, and that is not the part's travel.)
             self._set_stage("done")
             return self._move_to(tcp, tcp, -1.0)
-        holding = self._holding(obs)
         if self.stage_steps == 1 or self._arc_m(self._travel - self._stall_travel) >= cfg.stall_progress_m:
             self._stall_travel, self._stall_step = self._travel, self.stage_steps
         # Held but not following (a pinch of a door's top edge that the door will not follow): a slip.
@@ -432,7 +432,7 @@ class InteractionController:
             lead = cfg.step / max(kin.radius(tcp[:3, 3]), MIN_LEVER_M)
         target = kin.carry(self._grasp0, self._travel + lead)
         target[:3, 3] = self._compliant_target(tcp[:3, 3], target[:3, 3], lead)
-        if self._holding(obs):
+        if holding:
             self._last_travel_held, self._last_held_position = self._travel, tcp[:3, 3].copy()
         return self._move_to(tcp, target, -1.0)
 

@@ -94,11 +94,8 @@ def observation_space(obs_mode: str, num_points: int, aot_dim: int | None = None
 def clip_to_space(obs: dict[str, np.ndarray], space: gym.spaces.Dict,
                   keys: Iterable[str] | None = None) -> dict[str, np.ndarray]:
     """Cast to float32, replace non-finite values by 0 and clip into the space's bounds; only `keys`
-    (in the space's order) when given, else every key of the space."""
+    (keys of the space) when given, else every key of the space."""
     out = {}
-    if keys is not None:
-        wanted = set(keys)
-        keys = [k for k in space.spaces if k in wanted]
     for key in space.spaces if keys is None else keys:
         sub = space.spaces[key]
         x = np.asarray(obs[key], dtype=np.float32).reshape(sub.shape)

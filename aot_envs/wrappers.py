@@ -58,6 +58,7 @@ class AOTGymEnv(gym.Env):
         aot_dim = aot_vector_layout().dim if obs_mode in ("aot_gt", "aot") else None
         self.observation_space = observation_space(obs_mode, num_points, aot_dim)
         self._fixed_obs: dict[str, np.ndarray] = {}  # filled at reset (`_obs`)
+        self._dynamic_keys = tuple(self.observation_space.spaces)  # the rest, clipped every step
         space = self.sim_env.single_action_space
         self.action_space = gym.spaces.Box(space.low.astype(np.float32), space.high.astype(np.float32), dtype=np.float32)
 
@@ -66,12 +67,15 @@ class AOTGymEnv(gym.Env):
         """Unbatched numpy observation inside the space. The entries fixed for an episode (goal
         clouds, joint spec, AOT vector) are clipped once at reset and copied after that: clipping the
         two (N, 3) clouds every step was a tenth of the step time."""
+        keys = self.observation_space.spaces
         if episode_start:
-            static = self.sim_env.episode_obs_keys()
+            fixed = set(self.sim_env.episode_obs_keys())
+            static = [k for k in keys if k in fixed]
             self._fixed_obs = clip_to_space({k: obs[k][0].cpu().numpy() for k in static}, self.observation_space, static)
-        dynamic = [k for k in self.observation_space.spaces if k not in self._fixed_obs]
-        out = clip_to_space({k: obs[k][0].cpu().numpy() for k in dynamic}, self.observation_space, dynamic)
-        return {k: out[k] if k in out else self._fixed_obs[k].copy() for k in self.observation_space.spaces}
+            self._dynamic_keys = tuple(k for k in keys if k not in fixed)
+        out = clip_to_space({k: obs[k][0].cpu().numpy() for k in self._dynamic_keys}, self.observation_space,
+                            self._dynamic_keys)
+        return {k: out[k] if k in out else self._fixed_obs[k].copy() for k in keys}
 
     def _info(self, info: dict) -> dict[str, Any]:
         inst = self.sim_env.instance

@@ -478,23 +478,28 @@ class AOTEnv(BaseEnv):
     def _contacts(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """(fingers touching anything (B, 2), fingers touching the part (B, 2), hand touching the part (B,)).
 
-        A contact counts above 1e-3 N. On the CPU the contact list is read once per control step
+        A contact counts above 1e-3 N. Contacts between the gripper's own links do not: closed
+        fingers press on each other, and a hook (closed fingers dragging an edge) that lost the part
+        would still read as touching. On the CPU the contact list is read once per control step
         (ManiSkill's helpers read it once per query) and only contacts of the fingers or the hand
         (`_contact_roles`) are looked at; the GPU path uses ManiSkill's batched queries.
         """
         if self.gpu_sim_enabled:
             fingers = (self.agent.finger1_link, self.agent.finger2_link)
             hand = self.agent.robot.links_map["panda_hand"]
-            force = lambda a, b: torch.linalg.norm(self.scene.get_pairwise_contact_forces(a, b), dim=-1) > 1e-3
-            net = self.agent.robot.get_net_contact_forces(["panda_leftfinger", "panda_rightfinger"])
+            pairwise = self.scene.get_pairwise_contact_forces
+            force = lambda a, b: torch.linalg.norm(pairwise(a, b), dim=-1) > 1e-3
+            net = self.agent.robot.get_net_contact_forces(["panda_leftfinger", "panda_rightfinger"])  # (B, 2, 3)
+            between = pairwise(*fingers)  # (B, 3): on finger 1 from finger 2
+            external = net - torch.stack([between, -between], dim=1)
             on_part = torch.stack([force(f, self.target_link) for f in fingers], dim=1)
-            return torch.linalg.norm(net, dim=-1) > 1e-3, on_part, force(hand, self.target_link)
+            return torch.linalg.norm(external, dim=-1) > 1e-3, on_part, force(hand, self.target_link)
         roles, part_ent = self._contact_roles, self.target_link._objs[0].entity
         touch = [False] * 5  # finger 0 / 1 touching anything, finger 0 / 1 touching the part, hand on the part
         for contact in self.scene.px.get_contacts():
             a, b = contact.bodies[0].entity, contact.bodies[1].entity
             role_a, role_b = roles.get(a), roles.get(b)
-            if role_a is None and role_b is None:  # most contacts: the object's own links, the ground
+            if (role_a is None) == (role_b is None):  # most: the object's own links, the ground; or the gripper's own
                 continue
             if not self._impulse_exceeds(contact.points, 1e-3 * self.scene.timestep):
                 continue

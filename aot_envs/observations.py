@@ -7,7 +7,7 @@ Every mode shares the agent's state; the modes differ in what they add (DESIGN.m
 | `tcp_pose` | (7,) | all | TCP position (m) and quaternion (w, x, y, z), world |
 | `tcp_velocity` | (6,) | all | TCP linear (m/s) and angular (rad/s) velocity, world |
 | `gripper_opening` | (1,) | all | distance between the fingers, m |
-| `finger_contact` | (2,) | all | left / right finger touching anything (0 or 1) |
+| `finger_contact` | (2,) | all | left / right finger touching anything but the gripper itself (0 or 1) |
 | `cloud_initial` | (N, 3) | all | the object at 0% of the target joint, world, m |
 | `cloud_final` | (N, 3) | all | the object at 100% of the target joint, world, m |
 | `cloud_valid` | (2,) | all | 1 where the cloud is real, 0 where the crop was empty (then the cloud is zeros) |

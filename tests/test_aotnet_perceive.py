@@ -57,6 +57,20 @@ def test_nothing_moves_when_the_clouds_are_the_same_scene():
     assert seg.num_moving < 10
 
 
+def test_a_cloud_resampled_with_repeats_segments_like_its_distinct_points():
+    # A render with fewer pixels than the cloud's size repeats points; a repeat is its own nearest
+    # neighbour, and before the fix every point of such a cloud read as moving.
+    initial, final, n_part = _scene(3)
+    g = torch.Generator().manual_seed(1)
+    i0 = torch.cat([torch.arange(len(initial)), torch.randint(len(initial), (len(initial),), generator=g)])
+    i1 = torch.cat([torch.arange(len(final)), torch.randint(len(final), (len(final),), generator=g)])
+    distinct = segment_moving(initial, final)
+    repeated = segment_moving(initial[i0], final[i1])
+    assert torch.equal(repeated.initial_mask, distinct.initial_mask[i0])
+    assert torch.equal(repeated.final_mask, distinct.final_mask[i1])
+    assert 0 < repeated.num_moving < len(i0) / 2
+
+
 def test_perceive_returns_world_frame_aot_instances(models):
     initial, final, _ = _scene(5)
     p = perceive(initial, final, models)

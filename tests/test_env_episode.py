@@ -166,6 +166,18 @@ def test_flung_open_part_is_not_a_success(raw_env):
     assert bool(info["opened"][0]) and not bool(info["controlled"][0]) and not bool(info["success"][0])
 
 
+def test_fingers_closed_on_each_other_do_not_read_as_contact(raw_env):
+    # The gripper starts away from the object; closed, its fingers press on each other, which is
+    # no contact with the world (a hook that lost the part must not read as holding it).
+    raw_env.reset(seed=0)
+    close = np.zeros(raw_env.action_space.shape, np.float32)
+    close[6] = -1.0
+    for _ in range(10):
+        obs, *_ = raw_env.step(close)
+    assert float(np.asarray(obs["gripper_opening"]).reshape(-1)[0]) < 0.004
+    np.testing.assert_array_equal(np.asarray(obs["finger_contact"]).reshape(-1), [0.0, 0.0])
+
+
 def test_reconfigures_only_when_the_instance_changes(raw_env):
     base = raw_env.unwrapped.sim_env
     keys = sorted({i.key for i in base.instances})

@@ -124,10 +124,21 @@ def segment_moving(initial: Tensor, final: Tensor, eye: Tensor | None = None, ra
     times its own local spacing (`local_spacing`). Without eye, changed points are the part; with the
     camera position eye (3,), only changed points in the other view's free space are (`visibility`,
     with the same distance as the depth tolerance). The masks are smoothed by a majority vote over
-    each point's `vote_k` nearest neighbours.
+    each point's `vote_k` nearest neighbours. A cloud with repeated points is segmented on its
+    distinct points (a repeat would be its own neighbour, at spacing 0).
     """
     if initial.shape[0] < 2 or final.shape[0] < 2:
         raise ValueError("segment_moving needs at least 2 points in each cloud")
+    distinct0, inverse0 = torch.unique(initial, dim=0, return_inverse=True)
+    distinct1, inverse1 = torch.unique(final, dim=0, return_inverse=True)
+    if len(distinct0) < len(initial) or len(distinct1) < len(final):
+        # A render with fewer pixels than the cloud's size is resampled with repeats; a repeated
+        # point is its own nearest neighbours, so its spacing (and threshold) would be 0.
+        if len(distinct0) < 2 or len(distinct1) < 2:
+            raise ValueError("segment_moving needs at least 2 distinct points in each cloud")
+        seg = segment_moving(distinct0, distinct1, eye, radius_factor, vote_k)
+        return Segmentation(seg.initial_mask[inverse0], seg.final_mask[inverse1], seg.radius,
+                            seg.changed_initial[inverse0], seg.changed_final[inverse1])
     k = max(vote_k, 5)
     (d0, i0), (d1, i1) = _self_knn(initial, k), _self_knn(final, k)
     near01, near10 = _cross_nearest(initial, final)

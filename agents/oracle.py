@@ -62,7 +62,7 @@ class GroundedGrasp:
     region: np.ndarray
     """(M, 3) world points of the grasped region (the protrusion or the edge)."""
     kind: str
-    """`handle`, `edge` or `button`: how the grasp was found."""
+    """`handle`, `part`, `hook`, `push`, `edge` or `button`: how the grasp was found."""
 
 
 def ground_truth_kinematics(env) -> KinematicModel:
@@ -470,7 +470,8 @@ def ground_grasps(points: np.ndarray, kin: KinematicModel, front: np.ndarray | N
 
     Candidates, in order: pinches of a handle (the labelled one, then what protrudes along each
     outward direction, `_outward_directions`), of the whole part where it is small enough (a switch,
-    a lever), hooks behind the labelled handle (`_hooks`), then the part's free edge. Those the
+    a lever), hooks behind the labelled handle (`_hooks`), pushes of a small revolute part's
+    front-most end with closed fingers (hooks of the whole part), then the part's free edge. Those the
     gripper can reach without sweeping through the object or the ground (`gripper_collisions`) at
     their planned depth come first, then those it reaches backed off (`_least_obstructed_depth`),
     then the rest by how obstructed they are. A grasp that repeats a better one is dropped
@@ -504,6 +505,9 @@ def ground_grasps(points: np.ndarray, kin: KinematicModel, front: np.ndarray | N
     # hooked. (Not a mere protrusion: behind a flush door's rim there is no room for the fingers.)
     if handle_points is not None and len(handle_points) >= 4:
         candidates += [(2, GroundedGrasp(g, "hook", r, "hook")) for d in directions for g, r in _hooks(handle_points, d, kin, points)]
+    small = np.ptp(points, axis=0).max() <= MAX_PINCH_WIDTH_M
+    if kin.joint_type == "revolute" and small:  # the part's front-most end pushed with closed fingers (see below)
+        candidates += [(2, GroundedGrasp(g, "hook", r, "push")) for d in directions for g, r in _hooks(points, d, kin, points)]
     candidates += [(3, _edge_grasp(points, kin, directions[0]))]
     blockers = points if obstacles is None or not len(obstacles) else np.concatenate([points, obstacles])
     sweep = ControllerConfig().pregrasp_distance
@@ -519,7 +523,17 @@ def ground_grasps(points: np.ndarray, kin: KinematicModel, front: np.ndarray | N
         else:
             key = (1, hits, rank, lever, index)
         ranked.append((key, GroundedGrasp(grasp, g.mode, g.region, g.kind)))
-    return drop_repeats([g for _, g in sorted(ranked, key=lambda kg: kg[0])])
+    ranked.sort(key=lambda kg: kg[0])
+    # A small part (no wider than a pinch) that no free grasp can turn with leverage (a toggle lever
+    # or a rocker: everything within a finger pad of its axis, where a pinch turns inside the
+    # fingers) is pushed at its end instead, if a push reaches it freely with leverage. (Pushes are
+    # for small parts only: on a door they came before its edge and opened less.)
+    free = [(k, g) for k, g in ranked if k[0] == 0]
+    if free and all(k[3] == 1 for k, g in free if g.kind != "push"):
+        push = next((i for i, (k, g) in enumerate(ranked) if g.kind == "push" and k[0] == 0 and k[3] == 0), None)
+        if push is not None:
+            ranked.insert(0, ranked.pop(push))
+    return drop_repeats([g for _, g in ranked])
 
 
 RETREAT_STEP_M = 0.004

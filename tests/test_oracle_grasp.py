@@ -322,3 +322,17 @@ def test_a_held_part_that_does_not_follow_counts_as_a_slip():
         if c.stage != "open":
             break
     assert c.stage in ("open", "done") and c.regrasps == 0
+
+
+def test_a_toggle_lever_too_small_to_pinch_with_leverage_is_pushed_at_its_end():
+    # An 18 x 8 x 13 mm lever on a switch plate, turning about +y through a point 2 mm inside
+    # the plate: every pinch of it lies within a finger pad of the axis and would turn inside the
+    # fingers, so closed fingers push its front-most end along the opening direction.
+    lever = box_surface((-0.015, -0.004, 0.063), (0.003, 0.004, 0.076), step=0.002)
+    plate = box_surface((0.003, -0.04, 0.03), (0.013, 0.04, 0.11), step=0.005)
+    kin = KinematicModel("revolute", np.array([0.0, 1.0, 0.0]), np.array([0.002, 0.0, 0.072]), 0.65)
+    g = ground_grasp(lever, kin, front=np.array([-1.0, 0.0, 0.0]), obstacles=plate)
+    assert g.kind == "push" and g.mode == "hook"
+    assert kin.radius(g.grasp[:3, 3]) >= 0.022  # two finger pads' half widths: leverage
+    np.testing.assert_allclose(g.grasp[:3, 2], [1.0, 0.0, 0.0], atol=0.05)  # approached from the front
+    # A door's bar handle has leverage: it is still pinched (test_door_bar_is_pinched_across_from_the_front).

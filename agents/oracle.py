@@ -474,7 +474,9 @@ def ground_grasps(points: np.ndarray, kin: KinematicModel, front: np.ndarray | N
     front-most end with closed fingers (hooks of the whole part), then the part's free edge. Those the
     gripper can reach without sweeping through the object or the ground (`gripper_collisions`) at
     their planned depth come first, then those it reaches backed off (`_least_obstructed_depth`),
-    then the rest by how obstructed they are. A grasp that repeats a better one is dropped
+    then the rest by how obstructed they are; a free hook comes after every free pinch, backed off
+    or not (it is for a handle no pinch reaches: on three procedural washing-machine doors the hook
+    lost the handle at 3% open, and the backed-off pinch opened them). A grasp that repeats a better one is dropped
     (`drop_repeats`): the list is what the controller falls back on when a grasp fails.
     """
     centroid = points.mean(0)
@@ -512,28 +514,29 @@ def ground_grasps(points: np.ndarray, kin: KinematicModel, front: np.ndarray | N
     blockers = points if obstacles is None or not len(obstacles) else np.concatenate([points, obstacles])
     sweep = ControllerConfig().pregrasp_distance
 
-    ranked = []
+    ranked = []  # (sort key, no leverage, free, grasp)
     for index, (rank, g) in enumerate(candidates):
         hits, grasp = _least_obstructed_depth(g.grasp, blockers, sweep, closed=g.mode == "hook")
         # No leverage: a pinch within a finger pad's width of a revolute axis (a faucet's hub) cannot
         # turn the part. (Preferring leverage more broadly moved door grasps off their handles.)
         lever = int(kin.joint_type == "revolute" and kin.radius(grasp[:3, 3]) < 2 * FINGER_PAD_HALF_WIDTH_M)
-        if hits <= COLLISION_TOLERANCE:  # free: at its planned depth beats backed off; then kind, leverage, order
-            key = (0, grasp is not g.grasp, rank, lever, index)
+        free = hits <= COLLISION_TOLERANCE
+        if free:  # a hook only where no pinch is free; at its planned depth beats backed off; then kind, leverage, order
+            key = (0, g.kind == "hook", grasp is not g.grasp, rank, lever, index)
         else:
             key = (1, hits, rank, lever, index)
-        ranked.append((key, GroundedGrasp(grasp, g.mode, g.region, g.kind)))
-    ranked.sort(key=lambda kg: kg[0])
+        ranked.append((key, lever, free, GroundedGrasp(grasp, g.mode, g.region, g.kind)))
+    ranked.sort(key=lambda r: r[0])
     # A small part (no wider than a pinch) that no free grasp can turn with leverage (a toggle lever
     # or a rocker: everything within a finger pad of its axis, where a pinch turns inside the
     # fingers) is pushed at its end instead, if a push reaches it freely with leverage. (Pushes are
     # for small parts only: on a door they came before its edge and opened less.)
-    free = [(k, g) for k, g in ranked if k[0] == 0]
-    if free and all(k[3] == 1 for k, g in free if g.kind != "push"):
-        push = next((i for i, (k, g) in enumerate(ranked) if g.kind == "push" and k[0] == 0 and k[3] == 0), None)
+    free_levers = [lever for _, lever, free, g in ranked if free and g.kind != "push"]
+    if free_levers and all(free_levers):
+        push = next((i for i, (_, lever, free, g) in enumerate(ranked) if g.kind == "push" and free and not lever), None)
         if push is not None:
             ranked.insert(0, ranked.pop(push))
-    return drop_repeats([g for _, g in ranked])
+    return drop_repeats([g for *_, g in ranked])
 
 
 RETREAT_STEP_M = 0.004

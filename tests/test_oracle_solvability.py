@@ -61,3 +61,18 @@ def test_oracle_opens_dev_objects(dev_env, key):
     result = run_episode(dev_env, seed=0, options={"object_id": object_id, "joint": joint})
     assert result["success"], f"{key}: open fraction {result['open_fraction']:.2f} ({result['grasp_kind']})"
     assert result["controlled"]
+
+
+# Instances a grounding rule fixed, each with the grasp kind that opens it now (the rule's regression test).
+FIXED_BY_A_RULE = {
+    "proc_WashingMachine_100009:joint_0": "handle",  # a pinch backed off beats a hook (the hook lost the handle)
+    "proc_Switch_100012:joint_0": "push",  # a toggle no pinch can turn with leverage is pushed at its end
+}
+
+
+@pytest.mark.parametrize("key", FIXED_BY_A_RULE)
+def test_oracle_opens_the_instances_a_grounding_rule_fixed(procedural_env, key):
+    object_id, joint = key.split(":")
+    result = run_episode(procedural_env, seed=0, options={"object_id": object_id, "joint": joint})
+    assert result["grasp_kind"] == FIXED_BY_A_RULE[key]
+    assert result["success"], f"{key}: open fraction {result['open_fraction']:.2f} ({result['grasp_kind']})"

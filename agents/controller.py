@@ -34,8 +34,9 @@ It never reads simulator state. Its stages:
 
 `mode="press"` is for buttons with a few millimetres of travel: fingers closed, the TCP pushes
 through the grasp point along the force direction by `press_depth_factor` times the travel.
-`mode="hook"` is the fallback where nothing protrudes to pinch: fingers closed, the TCP goes to the
-grasp point (an edge) and drags it along the force direction.
+`mode="hook"` is for a handle no pinch reaches, and for pushing a small lever that no pinch can turn
+(`agents.oracle.ground_grasps`): fingers closed, the TCP goes to the grasp point (behind an edge or
+a lever's end) and drags it along the force direction; it holds the part while a finger touches it.
 
 ManiSkill's `pd_ee_delta_pose` action is (dx, dy, dz, rx, ry, rz, gripper) in [-1, 1]: 1 = 0.1 m
 of translation (world axes), rotation 1 = 0.1 rad about world axes but with the sign inverted

@@ -131,14 +131,20 @@ def segment_moving(initial: Tensor, final: Tensor, eye: Tensor | None = None, ra
         raise ValueError("segment_moving needs at least 2 points in each cloud")
     distinct0, inverse0 = torch.unique(initial, dim=0, return_inverse=True)
     distinct1, inverse1 = torch.unique(final, dim=0, return_inverse=True)
-    if len(distinct0) < len(initial) or len(distinct1) < len(final):
-        # A render with fewer pixels than the cloud's size is resampled with repeats; a repeated
-        # point is its own nearest neighbours, so its spacing (and threshold) would be 0.
-        if len(distinct0) < 2 or len(distinct1) < 2:
-            raise ValueError("segment_moving needs at least 2 distinct points in each cloud")
-        seg = segment_moving(distinct0, distinct1, eye, radius_factor, vote_k)
-        return Segmentation(seg.initial_mask[inverse0], seg.final_mask[inverse1], seg.radius,
-                            seg.changed_initial[inverse0], seg.changed_final[inverse1])
+    if len(distinct0) == len(initial) and len(distinct1) == len(final):
+        return _segment_distinct(initial, final, eye, radius_factor, vote_k)
+    # A render with fewer pixels than the cloud's size is resampled with repeats; a repeated point
+    # is its own nearest neighbours, so its spacing (and threshold) would be 0.
+    if len(distinct0) < 2 or len(distinct1) < 2:
+        raise ValueError("segment_moving needs at least 2 distinct points in each cloud")
+    seg = _segment_distinct(distinct0, distinct1, eye, radius_factor, vote_k)
+    return Segmentation(seg.initial_mask[inverse0], seg.final_mask[inverse1], seg.radius,
+                        seg.changed_initial[inverse0], seg.changed_final[inverse1])
+
+
+def _segment_distinct(initial: Tensor, final: Tensor, eye: Tensor | None, radius_factor: float,
+                      vote_k: int) -> Segmentation:
+    """`segment_moving` on clouds without repeated points."""
     k = max(vote_k, 5)
     (d0, i0), (d1, i1) = _self_knn(initial, k), _self_knn(final, k)
     near01, near10 = _cross_nearest(initial, final)

@@ -373,7 +373,7 @@ class AOTEnv(BaseEnv):
             return link.pose.raw_pose
         # One env on the CPU: SAPIEN's pose directly, not through ManiSkill's batched `Pose`.
         pose = link._objs[0].entity_pose
-        return torch.tensor([[*pose.p, *pose.q]], dtype=torch.float32, device=self.device)
+        return torch.from_numpy(np.concatenate([pose.p, pose.q]).astype(np.float32))[None]
 
     def _tcp_to_part_distance(self) -> torch.Tensor:
         """(B,) distance from the TCP to the nearest of the part's sample points.
@@ -388,7 +388,7 @@ class AOTEnv(BaseEnv):
         m = self.target_link._objs[0].entity_pose.to_transformation_matrix()
         tcp_local = (self.agent.tcp._objs[0].entity_pose.p - m[:3, 3]) @ m[:3, :3]
         gap = self._part_points_local_np - tcp_local
-        return torch.tensor([np.sqrt(np.einsum("ij,ij->i", gap, gap).min())], dtype=torch.float32, device=self.device)
+        return torch.from_numpy(np.sqrt(np.einsum("ij,ij->i", gap, gap).min(keepdims=True)).astype(np.float32))
 
     def set_open_fraction(self, fraction: float):
         """Set the target joint to a fraction of its range (0 = closed, 1 = fully open); velocities zeroed."""

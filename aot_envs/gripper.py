@@ -9,8 +9,10 @@ same joint drives. The action's meaning (clip to [-1, 1], scale by the config's 
 clipped by norm then scaled by `rot_lower`, "root_translation:root_aligned_body_rotation" frame) is
 unchanged; target pose and joint targets agree with ManiSkill's to float32 rounding
 (tests/test_env_episode.py checks it). That rounding is the only difference: in contact-rich
-episodes it grows as any float perturbation of a physics rollout does. Any other configuration,
-and the GPU backend, take ManiSkill's own path.
+episodes it grows as any float perturbation of a physics rollout does. `LeanMimicGripperController`
+does the same for the fingers' `PDJointPosMimicController` (one scaled target, mirrored onto the
+mimic joint), with ManiSkill's float32 arithmetic, so its targets are identical. Any other
+configuration, and the GPU backend, take ManiSkill's own path.
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ import sapien
 import torch
 
 from mani_skill.agents.controllers.pd_ee_pose import PDEEPoseController, PDEEPoseControllerConfig
+from mani_skill.agents.controllers.pd_joint_pos import PDJointPosMimicController, PDJointPosMimicControllerConfig
 from mani_skill.agents.robots.floating_panda_gripper.floating_panda_gripper import FloatingPandaGripper
 
 LEAN_FRAME = "root_translation:root_aligned_body_rotation"
@@ -55,8 +58,8 @@ class LeanEEDeltaPoseController(PDEEPoseController):
 
     def _takes_lean_path(self) -> bool:
         c = self.config
-        return (not self.scene.gpu_sim_enabled and self.scene.num_envs == 1 and c.use_delta and not c.use_target
-                and not c.interpolate and c.normalize_action and c.frame == LEAN_FRAME)
+        return (_one_cpu_env(self) and c.use_delta and not c.use_target and not c.interpolate and c.normalize_action
+                and c.frame == LEAN_FRAME)
 
     def _scaled_action(self, action: torch.Tensor) -> tuple[np.ndarray, np.ndarray]:
         """Normalized (1, 6) action -> (translation (3,), Euler rotation (3,)) in the base frame, float64."""
@@ -98,13 +101,9 @@ class LeanEEDeltaPoseController(PDEEPoseController):
         return torch.as_tensor(result[controlled], dtype=torch.float32, device=self.device)[None]
 
     def set_drive_targets(self, targets: torch.Tensor):
-        """(1, dof) joint targets onto the physx joints: ManiSkill's `set_joint_drive_targets` without
-        its per-joint tensor conversions and checks (the same float32 values)."""
         if not self._takes_lean_path():
             return super().set_drive_targets(targets)
-        values = targets.detach().cpu().numpy().astype(np.float32).reshape(-1)
-        for joint, value in zip(self.joints, values):
-            joint._objs[0].drive_target = value[None]
+        _write_drive_targets(self.joints, targets.detach().cpu().numpy())
 
     def set_action(self, action: torch.Tensor):
         if not self._takes_lean_path():
@@ -123,20 +122,70 @@ class LeanEEDeltaPoseControllerConfig(PDEEPoseControllerConfig):
     controller_cls = LeanEEDeltaPoseController
 
 
+class LeanMimicGripperController(PDJointPosMimicController):
+    """The fingers' `PDJointPosMimicController` whose CPU, one-env, absolute, normalized `set_action`
+    computes its (1, 2) target in numpy (ManiSkill: a dozen torch ops and two qpos reads)."""
+
+    def _takes_lean_path(self) -> bool:
+        c = self.config
+        return _one_cpu_env(self) and not c.use_delta and not c.interpolate and c.normalize_action
+
+    def set_action(self, action: torch.Tensor):
+        if not self._takes_lean_path():
+            return super().set_action(action)
+        a = action.detach().cpu().numpy().astype(np.float32).reshape(-1)
+        if a.shape != (1,):
+            raise ValueError(f"{type(self).__name__} expects a (1, 1) action, got {tuple(action.shape)}")
+        if not hasattr(self, "_lean_mimic"):
+            self._lean_mimic = tuple(x.cpu().numpy() for x in (
+                self.action_space_low, self.action_space_high, self.control_joint_indices,
+                self.mimic_joint_indices, self.mimic_control_joint_indices, self._multiplier, self._offset))
+        low, high, control, mimic, mimic_control, multiplier, offset = self._lean_mimic
+        # ManiSkill's `clip_and_scale_action` and mimic rule, in the same float32 order.
+        value = np.float32(0.5) * (high + low) + np.float32(0.5) * (high - low) * np.clip(a, np.float32(-1), np.float32(1))
+        targets = np.empty(len(self.joints), np.float32)
+        targets[control] = value
+        targets[mimic] = targets[mimic_control] * multiplier + offset
+        self._step = 0
+        self._target_qpos = torch.from_numpy(targets)[None]
+        _write_drive_targets(self.joints, targets)
+
+
+@dataclasses.dataclass
+class LeanMimicGripperControllerConfig(PDJointPosMimicControllerConfig):
+    controller_cls = LeanMimicGripperController
+
+
+def _one_cpu_env(controller) -> bool:
+    return not controller.scene.gpu_sim_enabled and controller.scene.num_envs == 1
+
+
+def _write_drive_targets(joints, targets: np.ndarray):
+    """(1, dof) or (dof,) joint targets onto the physx joints: ManiSkill's `set_joint_drive_targets`
+    without its per-joint tensor conversions and checks (the same float32 values)."""
+    for joint, value in zip(joints, np.asarray(targets, np.float32).reshape(-1)):
+        joint._objs[0].drive_target = value[None]
+
+
 class AOTFloatingPandaGripper(FloatingPandaGripper):
     """ManiSkill's flying Panda gripper (same uid, URDF, drives and control modes) with the lean
-    `pd_ee_delta_pose` root controller, and a NaN check on the action tensor itself (ManiSkill's
+    `pd_ee_delta_pose` root and finger controllers, and a NaN check on the action tensor itself (ManiSkill's
     `np.isnan` on a torch tensor goes through numpy's deprecated `__array_wrap__` every step)."""
 
     @property
     def _controller_configs(self):
         configs = super()._controller_configs
         root = configs["pd_ee_delta_pose"]["root"]
-        configs["pd_ee_delta_pose"]["root"] = LeanEEDeltaPoseControllerConfig(
-            **{f.name: getattr(root, f.name) for f in dataclasses.fields(root)})
+        configs["pd_ee_delta_pose"]["root"] = _as(LeanEEDeltaPoseControllerConfig, root)
+        configs["pd_ee_delta_pose"]["gripper"] = _as(LeanMimicGripperControllerConfig, configs["pd_ee_delta_pose"]["gripper"])
         return configs
 
     def set_action(self, action):
         if not self.scene.gpu_sim_enabled and torch.isnan(torch.as_tensor(action)).any():
             raise ValueError("Action cannot be NaN. Environment received:", action)
         self.controller.set_action(action)
+
+
+def _as(config_cls, config):
+    """A copy of controller config `config` as `config_cls` (a subclass naming the lean controller)."""
+    return config_cls(**{f.name: getattr(config, f.name) for f in dataclasses.fields(config)})

@@ -284,6 +284,30 @@ def test_lean_ee_controller_matches_maniskills_pd_ee_delta_pose(raw_env):
         raw_env.step(rng.uniform(-1, 1, 7).astype(np.float32))  # a new state for the next comparison
 
 
+def test_lean_gripper_controller_matches_maniskills_mimic_controller(raw_env):
+    # `aot_envs.gripper` recomputes the fingers' PDJointPosMimicController target in numpy: for the
+    # same actions (in range and clipped) both write identical float32 drive targets.
+    import torch
+    from mani_skill.agents.controllers.pd_joint_pos import PDJointPosMimicController
+
+    from aot_envs.gripper import LeanMimicGripperController
+
+    fingers = raw_env.unwrapped.sim_env.agent.controller.controllers["gripper"]
+    assert isinstance(fingers, LeanMimicGripperController)
+    raw_env.reset(seed=5)
+    for value in (-2.0, -1.0, -0.37, 0.0, 0.5, 1.0, 3.0):
+        action = torch.tensor([[value]], dtype=torch.float32)
+        PDJointPosMimicController.set_action(fingers, action)
+        expected = fingers._target_qpos.clone()
+        fingers.set_action(action)
+        assert fingers._target_qpos.dtype == expected.dtype and fingers._target_qpos.shape == expected.shape
+        torch.testing.assert_close(fingers._target_qpos, expected, atol=0, rtol=0)
+        drives = torch.cat([joint.drive_target for joint in fingers.joints], dim=-1)
+        torch.testing.assert_close(drives, expected, atol=0, rtol=0)
+    with pytest.raises(ValueError, match="expects a"):
+        fingers.set_action(torch.zeros(1, 2))
+
+
 def test_reach_distance_equals_the_nearest_part_point(raw_env):
     import torch
 

@@ -171,6 +171,9 @@ GROUND_Z_M = 0.0
 GROUND_CLEARANCE_M = 0.005
 COLLISION_TOLERANCE = 3
 """Sampled surface points the swept gripper may touch (sampling noise on a grazed edge)."""
+PATH_FRACTIONS = (0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8)
+"""Fractions of the joint's travel at which a grasp, carried with the part, is checked against the
+rest of the object (`path_collisions`): up to the success threshold."""
 
 
 def _gripper_boxes(closed: bool = False) -> list[tuple[np.ndarray, np.ndarray]]:
@@ -197,6 +200,15 @@ def gripper_collisions(grasp: np.ndarray, points: np.ndarray, sweep: float, clos
         if (corners @ rot.T + origin)[:, 2].min() < GROUND_Z_M + GROUND_CLEARANCE_M:
             return len(points) + 1
     return hits
+
+
+def path_collisions(grasp: np.ndarray, kin: KinematicModel, obstacles: np.ndarray | None) -> int:
+    """The most of `obstacles` (K, 3), the rest of the object, that the closed gripper holding the part
+    at `grasp` (4, 4) overlaps at any of `PATH_FRACTIONS` of the opening (0 without obstacles): a hand
+    that jams on a bucket's rim or a neighbouring handle as the part turns."""
+    if obstacles is None or not len(obstacles):
+        return 0
+    return max(gripper_collisions(kin.carry(grasp, f * kin.travel), obstacles, 0.0, closed=True) for f in PATH_FRACTIONS)
 
 
 FRONT_ALIGNMENT = 0.7
@@ -473,7 +485,8 @@ def ground_grasps(points: np.ndarray, kin: KinematicModel, front: np.ndarray | N
     a lever), hooks behind the labelled handle (`_hooks`), pushes of a small revolute part's
     front-most end with closed fingers (hooks of the whole part), then the part's free edge. Those the
     gripper can reach without sweeping through the object or the ground (`gripper_collisions`) at
-    their planned depth come first, then those it reaches backed off (`_least_obstructed_depth`),
+    their planned depth come first (among them, those whose opening path is clear of the rest of the
+    object, `path_collisions`, first), then those it reaches backed off (`_least_obstructed_depth`),
     then the rest by how obstructed they are; a free hook comes after every free pinch, backed off
     or not (it is for a handle no pinch reaches: on three procedural washing-machine doors the hook
     lost the handle at 3% open, and the backed-off pinch opened them). A grasp that repeats a better one is dropped
@@ -521,8 +534,11 @@ def ground_grasps(points: np.ndarray, kin: KinematicModel, front: np.ndarray | N
         # turn the part. (Preferring leverage more broadly moved door grasps off their handles.)
         lever = int(kin.joint_type == "revolute" and kin.radius(grasp[:3, 3]) < 2 * FINGER_PAD_HALF_WIDTH_M)
         free = hits <= COLLISION_TOLERANCE
-        if free:  # a hook only where no pinch is free; at its planned depth beats backed off; then kind, leverage, order
-            key = (0, g.kind == "hook", grasp is not g.grasp, rank, lever, index)
+        if free:
+            # A hook only where no pinch is free; an opening path clear of the rest of the object
+            # beats one that jams; at its planned depth beats backed off; then kind, leverage, order.
+            jams = path_collisions(grasp, kin, obstacles) > COLLISION_TOLERANCE
+            key = (0, g.kind == "hook", jams, grasp is not g.grasp, rank, lever, index)
         else:
             key = (1, hits, rank, lever, index)
         ranked.append((key, lever, free, GroundedGrasp(grasp, g.mode, g.region, g.kind)))

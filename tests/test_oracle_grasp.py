@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 
 from agents.controller import MAX_SAG_LEAD_RAD, InteractionController, KinematicModel, rotation_about
-from agents.oracle import (DISTINCT_GRASP_M, _grip_continues_past_fingers, _pieces, gripper_collisions, ground_grasp,
-                           ground_grasps)
+from agents.oracle import (COLLISION_TOLERANCE, DISTINCT_GRASP_M, _grip_continues_past_fingers, _pieces, gripper_collisions,
+                           ground_grasp, ground_grasps, path_collisions)
 
 
 def box_surface(lo, hi, step=0.005) -> np.ndarray:
@@ -336,3 +336,23 @@ def test_a_toggle_lever_too_small_to_pinch_with_leverage_is_pushed_at_its_end():
     assert kin.radius(g.grasp[:3, 3]) >= 0.022  # two finger pads' half widths: leverage
     np.testing.assert_allclose(g.grasp[:3, 2], [1.0, 0.0, 0.0], atol=0.05)  # approached from the front
     # A door's bar handle has leverage: it is still pinched (test_door_bar_is_pinched_across_from_the_front).
+
+
+def test_a_grasp_whose_opening_path_jams_on_the_object_gives_way_to_a_clear_one():
+    # The door's bar is pinched at its middle; a post standing where that hand will be at 40% of the
+    # opening jams it (path_collisions), so a pinch nearer the bar's end, whose path is clear, is
+    # planned instead. Without the post the middle pinch is first again.
+    panel, bar, feet, kin = door_with_bar()
+    part = np.concatenate([panel, bar, feet])
+    front = np.array([-1.0, 0.0, 0.0])
+    middle = ground_grasp(part, kin, front=front).grasp
+    assert path_collisions(middle, kin, None) == 0
+    hand = kin.carry(middle, 0.4 * kin.travel)
+    center = hand[:3, 3] - 0.03 * hand[:3, 2]  # 3 cm behind the TCP: the palm
+    post = center + np.random.default_rng(0).uniform(-0.01, 0.01, (200, 3))
+    assert path_collisions(middle, kin, post) > COLLISION_TOLERANCE
+    chosen = ground_grasp(part, kin, front=front, obstacles=post)
+    assert path_collisions(chosen.grasp, kin, post) <= COLLISION_TOLERANCE
+    assert chosen.kind == "handle" and np.linalg.norm(chosen.grasp[:3, 3] - middle[:3, 3]) > 0.02
+    far = post + np.array([0.0, 0.0, 5.0])
+    np.testing.assert_allclose(ground_grasp(part, kin, front=front, obstacles=far).grasp, middle)

@@ -175,9 +175,9 @@ class AOTFloatingPandaGripper(FloatingPandaGripper):
     @property
     def _controller_configs(self):
         configs = super()._controller_configs
-        root = configs["pd_ee_delta_pose"]["root"]
-        configs["pd_ee_delta_pose"]["root"] = _as(LeanEEDeltaPoseControllerConfig, root)
-        configs["pd_ee_delta_pose"]["gripper"] = _as(LeanMimicGripperControllerConfig, configs["pd_ee_delta_pose"]["gripper"])
+        ee = configs["pd_ee_delta_pose"]
+        ee["root"] = _as(LeanEEDeltaPoseControllerConfig, ee["root"])
+        ee["gripper"] = _as(LeanMimicGripperControllerConfig, ee["gripper"])
         return configs
 
     def set_action(self, action):

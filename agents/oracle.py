@@ -483,14 +483,16 @@ def ground_grasps(points: np.ndarray, kin: KinematicModel, front: np.ndarray | N
     Candidates, in order: pinches of a handle (the labelled one, then what protrudes along each
     outward direction, `_outward_directions`), of the whole part where it is small enough (a switch,
     a lever), hooks behind the labelled handle (`_hooks`), pushes of a small revolute part's
-    front-most end with closed fingers (hooks of the whole part), then the part's free edge. Those the
-    gripper can reach without sweeping through the object or the ground (`gripper_collisions`) at
-    their planned depth come first (among them, those whose opening path is clear of the rest of the
-    object, `path_collisions`, first), then those it reaches backed off (`_least_obstructed_depth`),
-    then the rest by how obstructed they are; a free hook comes after every free pinch, backed off
-    or not (it is for a handle no pinch reaches: on three procedural washing-machine doors the hook
-    lost the handle at 3% open, and the backed-off pinch opened them). A grasp that repeats a better one is dropped
-    (`drop_repeats`): the list is what the controller falls back on when a grasp fails.
+    front-most end with closed fingers (hooks of the whole part), then the part's free edge.
+
+    Those the gripper reaches without sweeping through the object or the ground (`gripper_collisions`),
+    at their planned depth or backed off (`_least_obstructed_depth`), come first, ordered by: pinches
+    before hooks (a hook is for a handle no pinch reaches: on three procedural washing-machine doors
+    the hook lost the handle at 3% open, and a backed-off pinch opened them); with leverage before
+    without; an opening path clear of the rest of the object (`path_collisions`) before one that
+    jams; planned depth before backed off; then kind and candidate order. The rest follow by how
+    obstructed they are. A grasp that repeats a better one is dropped (`drop_repeats`): the list is
+    what the controller falls back on when a grasp fails.
     """
     centroid = points.mean(0)
     force = kin.force_direction(centroid)
@@ -520,39 +522,30 @@ def ground_grasps(points: np.ndarray, kin: KinematicModel, front: np.ndarray | N
     # hooked. (Not a mere protrusion: behind a flush door's rim there is no room for the fingers.)
     if handle_points is not None and len(handle_points) >= 4:
         candidates += [(2, GroundedGrasp(g, "hook", r, "hook")) for d in directions for g, r in _hooks(handle_points, d, kin, points)]
-    small = np.ptp(points, axis=0).max() <= MAX_PINCH_WIDTH_M
-    if kin.joint_type == "revolute" and small:  # the part's front-most end pushed with closed fingers (see below)
+    # A small revolute part (no wider than a pinch: a toggle, a rocker) is also pushed at its
+    # front-most end with closed fingers: a pinch within a finger pad of its axis turns inside the
+    # fingers. (Pushes are for small parts only: on a door they came before its edge and opened less.)
+    if kin.joint_type == "revolute" and np.ptp(points, axis=0).max() <= MAX_PINCH_WIDTH_M:
         candidates += [(2, GroundedGrasp(g, "hook", r, "push")) for d in directions for g, r in _hooks(points, d, kin, points)]
     candidates += [(3, _edge_grasp(points, kin, directions[0]))]
     blockers = points if obstacles is None or not len(obstacles) else np.concatenate([points, obstacles])
     sweep = ControllerConfig().pregrasp_distance
 
-    ranked = []  # (sort key, no leverage, free, grasp)
+    ranked = []  # (sort key, grasp)
     for index, (rank, g) in enumerate(candidates):
         hits, grasp = _least_obstructed_depth(g.grasp, blockers, sweep, closed=g.mode == "hook")
-        # No leverage: a pinch within a finger pad's width of a revolute axis (a faucet's hub) cannot
-        # turn the part. (Preferring leverage more broadly moved door grasps off their handles.)
-        lever = int(kin.joint_type == "revolute" and kin.radius(grasp[:3, 3]) < 2 * FINGER_PAD_HALF_WIDTH_M)
-        free = hits <= COLLISION_TOLERANCE
-        if free:
-            # A hook only where no pinch is free; an opening path clear of the rest of the object
-            # beats one that jams; at its planned depth beats backed off; then kind, leverage, order.
+        # No leverage: a grasp within a finger pad's width of a revolute axis (a faucet's hub, a
+        # pinched toggle) turns inside the fingers, so a small part's push at its end comes first.
+        # (Preferring leverage more broadly moved door grasps off their handles.)
+        no_leverage = kin.joint_type == "revolute" and kin.radius(grasp[:3, 3]) < 2 * FINGER_PAD_HALF_WIDTH_M
+        if hits <= COLLISION_TOLERANCE:  # the docstring's order: pinch, leverage, clear path, depth, kind
             jams = path_collisions(grasp, kin, obstacles) > COLLISION_TOLERANCE
-            key = (0, g.kind == "hook", jams, grasp is not g.grasp, rank, lever, index)
+            key = (0, g.kind == "hook", no_leverage, jams, grasp is not g.grasp, rank, index)
         else:
-            key = (1, hits, rank, lever, index)
-        ranked.append((key, lever, free, GroundedGrasp(grasp, g.mode, g.region, g.kind)))
+            key = (1, hits, rank, no_leverage, index)
+        ranked.append((key, GroundedGrasp(grasp, g.mode, g.region, g.kind)))
     ranked.sort(key=lambda r: r[0])
-    # A small part (no wider than a pinch) that no free grasp can turn with leverage (a toggle lever
-    # or a rocker: everything within a finger pad of its axis, where a pinch turns inside the
-    # fingers) is pushed at its end instead, if a push reaches it freely with leverage. (Pushes are
-    # for small parts only: on a door they came before its edge and opened less.)
-    free_levers = [lever for _, lever, free, g in ranked if free and g.kind != "push"]
-    if free_levers and all(free_levers):
-        push = next((i for i, (_, lever, free, g) in enumerate(ranked) if g.kind == "push" and free and not lever), None)
-        if push is not None:
-            ranked.insert(0, ranked.pop(push))
-    return drop_repeats([g for *_, g in ranked])
+    return drop_repeats([g for _, g in ranked])
 
 
 RETREAT_STEP_M = 0.004

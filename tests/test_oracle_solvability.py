@@ -68,6 +68,7 @@ FIXED_BY_A_RULE = {
     "proc_WashingMachine_100009:joint_0": "handle",  # a pinch backed off beats a hook (the hook lost the handle)
     "proc_Switch_100012:joint_0": "push",  # a toggle no pinch can turn with leverage is pushed at its end
     "proc_Bucket_100013:joint_0": "handle",  # a pinch whose swing clears the rim beats one that jams on it
+    "proc_Switch_100006:joint_0": "push",  # a push with leverage beats a hub pinch without
 }
 
 

@@ -17,6 +17,10 @@ then makes the object something a gripper can actually move:
 - **Joints.** As in ManiSkill's TurnFaucet task (`set_friction`, `set_drive_properties(0, damping)`),
   the target joint gets a small friction and a passive damping (no stiffness), so that it stays
   where it is left, does not swing open from a light touch, and moves under a gripper's ~30 N pull.
+  Not every part stays: PhysX joint friction scales with the joint's load, and damping only slows a
+  fall, so a part whose 0% is not at rest under gravity drifts (`bench/untouched_drift.py`: 7 of the
+  514 procedural test instances, all windows, open 4-10% in 3 s untouched; the dev bucket 100448's
+  upright handle falls to 47%).
   The other movable joints are frozen as `fixed` at their modelled pose (value 0) by default, so
   only the target part moves; with `freeze_other_joints=False` they stay movable, with more
   friction and damping (also as TurnFaucet does for its non-target joints).

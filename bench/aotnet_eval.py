@@ -276,7 +276,9 @@ def env_section(cfg: EvalConfig) -> dict:
     models = load_default_model(cfg.weights)
     dataset_dir = cfg.dataset_dir
     if dataset_dir is None and cfg.asset_source == "partnet":
-        dataset_dir = Path(os.environ.get("AOT_DEV_DATA", ROOT.parent / "shared" / "partnet_mobility_dev"))
+        from aot_envs.assets.sources import DEV_DATASET_DIR
+
+        dataset_dir = DEV_DATASET_DIR
     per_task, rows = {}, []
     for task in [t for t in TASKS if not cfg.tasks or t.name in cfg.tasks]:
         try:

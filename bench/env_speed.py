@@ -31,8 +31,8 @@ import tyro
 
 import aot_envs  # noqa: F401
 import mani_skill.envs  # noqa: F401  (registers PushCube-v1)
+from aot_envs.assets.sources import DEV_DATASET_DIR as DEV
 
-DEV = Path(os.environ.get("AOT_DEV_DATA", Path(__file__).resolve().parents[1].parent / "shared" / "partnet_mobility_dev"))
 
 
 @dataclass

@@ -9,7 +9,6 @@ dev instances. Writes results/oracle_solvability.json.
 from __future__ import annotations
 
 import json
-import os
 import time
 from collections import defaultdict
 from dataclasses import asdict, dataclass
@@ -20,8 +19,8 @@ import tyro
 
 import aot_envs  # noqa: F401
 from agents.oracle import run_episode
+from aot_envs.assets.sources import DEV_DATASET_DIR as DEV
 
-DEV = Path(os.environ.get("AOT_DEV_DATA", Path(__file__).resolve().parents[1].parent / "shared" / "partnet_mobility_dev"))
 
 
 @dataclass

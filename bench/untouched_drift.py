@@ -15,7 +15,6 @@ Writes results/bench/untouched_drift.json.
 from __future__ import annotations
 
 import json
-import os
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -26,8 +25,8 @@ import tyro
 from tqdm import tqdm
 
 import aot_envs  # noqa: F401
+from aot_envs.assets.sources import DEV_DATASET_DIR as DEV
 
-DEV = Path(os.environ.get("AOT_DEV_DATA", Path(__file__).resolve().parents[1].parent / "shared" / "partnet_mobility_dev"))
 STILL = np.array([0, 0, 0, 0, 0, 0, 1], np.float32)
 """No motion, gripper open."""
 

@@ -5,9 +5,7 @@ Objects come from the procedural test set when its generator is available, else 
 in ../shared/partnet_mobility_dev (skipped with a reason where neither exists).
 """
 
-import os
 import warnings
-from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -17,8 +15,8 @@ from gymnasium.utils.env_checker import check_env
 import aot_envs  # noqa: F401  (registers the ids)
 from aot_envs.camera import CameraSpec
 from aot_envs.env import part_front
+from aot_envs.assets.sources import DEV_DATASET_DIR as DEV
 
-DEV = Path(os.environ.get("AOT_DEV_DATA", Path(__file__).resolve().parents[1].parent / "shared" / "partnet_mobility_dev"))
 ALLOWED_WARNINGS = ()  # every warning is an error; add (category, message regex) pairs here with a reason
 
 

@@ -4,8 +4,6 @@ The default suite runs a fast subset (one procedural instance per task, three de
 measurement over every instance is `python bench/oracle_solvability.py` (results/oracle_solvability.json).
 """
 
-import os
-from pathlib import Path
 
 import gymnasium as gym
 import pytest
@@ -13,8 +11,8 @@ import pytest
 import aot_envs  # noqa: F401
 from agents.oracle import run_episode
 from aot_envs.tasks import TASKS
+from aot_envs.assets.sources import DEV_DATASET_DIR as DEV
 
-DEV = Path(os.environ.get("AOT_DEV_DATA", Path(__file__).resolve().parents[1].parent / "shared" / "partnet_mobility_dev"))
 DEV_SUBSET = ("40147:joint_1", "9128:joint_1", "102872:joint_0")  # a drawer, a door, a toggle switch
 
 

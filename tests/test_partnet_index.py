@@ -9,17 +9,16 @@ from __future__ import annotations
 
 import json
 import math
-import os
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from aot_envs.assets import partnet_mobility as pm
+from aot_envs.assets.sources import DEV_DATASET_DIR as DEV_DIR
 from aot_envs.assets.sources import list_instances
 from aot_envs.tasks import category_size
 
-DEV_DIR = Path(os.environ.get("AOT_DEV_DATA", Path(__file__).resolve().parents[1].parent / "shared" / "partnet_mobility_dev"))
 needs_dev = pytest.mark.skipif(
     not DEV_DIR.is_dir(), reason=f"PartNet-Mobility dev objects not found at {DEV_DIR} (set AOT_DEV_DATA)"
 )

@@ -17,6 +17,7 @@ Indexes are cached in memory per (source, split, folder), so environments can ca
 
 from __future__ import annotations
 
+import os
 from functools import lru_cache
 from pathlib import Path
 
@@ -26,6 +27,9 @@ from aot_envs.tasks import get_task
 
 SOURCES = ("procedural", "partnet")
 PROCEDURAL_SPLITS = ("train", "test")
+DEV_DATASET_DIR = Path(os.environ.get("AOT_DEV_DATA", Path(__file__).resolve().parents[3] / "shared" / "partnet_mobility_dev"))
+"""The nine real dev objects the benchmarks and tests use: `$AOT_DEV_DATA`, else
+`../shared/partnet_mobility_dev` beside this checkout (absent on a fresh machine: they skip)."""
 
 
 @lru_cache(maxsize=32)

@@ -30,7 +30,8 @@ It never reads simulator state. Its stages:
    the `fallbacks`, if any, is tried instead, carried to where the part is (one failure can be
    chance, a nudge on the approach);
 6. `done` once the estimated travel reaches `goal_fraction` of the joint's travel while holding the
-   part: it holds still.
+   part (`hook_goal_fraction` for a part dragged with closed fingers, which slide along it): it holds
+   still.
 
 `mode="press"` is for buttons with a few millimetres of travel: fingers closed, the TCP pushes
 through the grasp point along the force direction by `press_depth_factor` times the travel.
@@ -197,6 +198,10 @@ class ControllerConfig:
     """Stop when the estimated travel reaches this fraction of the joint's travel. Past 1: the estimate
     from the TCP runs ahead of the part when the grip twists or slides, and the joint's limit stops
     the part anyway."""
+    hook_goal_fraction: float = 2.0
+    """The same for a dragged part (`mode="hook"`): closed fingers slide along it as they drag, so the
+    estimate runs well ahead of the part (a knob dragged by its face turned 0.65 of the estimate);
+    the joint's limit stops a part that has one."""
     slip_steps: int = 4
     empty_grip_width: float = 0.004
     """Fingers closer than this (m) hold nothing."""
@@ -290,7 +295,8 @@ class InteractionController:
         return abs(travel)
 
     def _goal(self) -> float:
-        return self.config.goal_fraction * self.kinematics.travel
+        fraction = self.config.hook_goal_fraction if self.mode == "hook" else self.config.goal_fraction
+        return fraction * self.kinematics.travel
 
     def _set_stage(self, stage: str):
         self.stage, self.stage_steps = stage, 0

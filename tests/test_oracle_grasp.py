@@ -356,3 +356,24 @@ def test_a_grasp_whose_opening_path_jams_on_the_object_gives_way_to_a_clear_one(
     assert chosen.kind == "handle" and np.linalg.norm(chosen.grasp[:3, 3] - middle[:3, 3]) > 0.02
     far = post + np.array([0.0, 0.0, 5.0])
     np.testing.assert_allclose(ground_grasp(part, kin, front=front, obstacles=far).grasp, middle)
+
+
+def test_a_dragged_part_is_dragged_past_the_travel_a_pinch_would_stop_at():
+    """Closed fingers slide along a part they drag, so the TCP's estimate runs ahead of the part: a
+    hook finishes only at `hook_goal_fraction` of the travel, a pinch at `goal_fraction`."""
+    kin = KinematicModel("revolute", np.array([0.0, 0.0, 1.0]), np.zeros(3), 1.0)
+    grasp = np.eye(4)
+    grasp[:3, 3] = (0.3, 0.0, 0.5)
+    finished = {}
+    for mode in ("grasp", "hook"):
+        c = InteractionController(grasp, kin, mode=mode)
+        c._set_stage("open")
+        c._held_at, c._held_rot = grasp[:3, 3].copy(), np.eye(3)
+        for angle in (1.2, 1.9, 2.1):  # past goal_fraction (1.1), short of and past hook_goal_fraction (2.0)
+            tcp = rotation_about(kin.axis, angle) @ grasp[:3, 3]
+            c.act(dict(tcp_pose=np.r_[tcp, 1.0, 0, 0, 0], gripper_opening=np.array([0.02]),
+                       finger_contact=np.array([1.0, 1.0])))
+            if c.stage == "done":
+                finished[mode] = angle
+                break
+    assert finished == {"grasp": 1.2, "hook": 2.1}

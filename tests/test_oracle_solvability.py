@@ -13,7 +13,9 @@ from agents.oracle import run_episode
 from aot_envs.tasks import TASKS
 from aot_envs.assets.sources import DEV_DATASET_DIR as DEV
 
-DEV_SUBSET = ("40147:joint_1", "9128:joint_1", "102872:joint_0")  # a drawer, a door, a toggle switch
+# A drawer, a door, a toggle switch, and a microwave's knob dragged by its face with closed fingers
+# (it opens only because a drag is not stopped at the TCP's estimate: `hook_goal_fraction`).
+DEV_SUBSET = ("40147:joint_1", "9128:joint_1", "102872:joint_0", "7128:joint_3")
 
 
 # First instances the oracle does not open yet (see results/oracle_solvability.json), each with why.

@@ -41,4 +41,15 @@ def make(env_id: str, **kwargs: Any) -> gym.Env:
     return gym.make(env_id, **kwargs)
 
 
+def make_any_part_env(asset_source: str, dataset_dir: str | None = None, obs_mode: str = "raw") -> gym.Env:
+    """`AOT/OpenAnyPart-v0` over every instance of `asset_source`, for the scripts that visit them
+    all; `partnet` defaults to the dev objects (`DEV_DATASET_DIR`)."""
+    from aot_envs.assets.sources import DEV_DATASET_DIR
+
+    kwargs: dict[str, Any] = dict(asset_source=asset_source, obs_mode=obs_mode)
+    if asset_source == "partnet":
+        kwargs["dataset_dir"] = dataset_dir or str(DEV_DATASET_DIR)
+    return gym.make("AOT/OpenAnyPart-v0", **kwargs)
+
+
 _register_all()

@@ -34,7 +34,6 @@ import mani_skill.envs  # noqa: F401  (registers PushCube-v1)
 from aot_envs.assets.sources import DEV_DATASET_DIR as DEV
 
 
-
 @dataclass
 class Args:
     env_id: str = "AOT/OpenDoor-v0"

@@ -14,13 +14,10 @@ from collections import defaultdict
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
-import gymnasium as gym
 import tyro
 
-import aot_envs  # noqa: F401
+from aot_envs import make_any_part_env
 from agents.oracle import run_episode
-from aot_envs.assets.sources import DEV_DATASET_DIR as DEV
-
 
 
 @dataclass
@@ -37,10 +34,7 @@ class Args:
 
 
 def run_source(source: str, args: Args) -> dict:
-    kwargs = dict(asset_source=source)
-    if source == "partnet":
-        kwargs["dataset_dir"] = args.dataset_dir or str(DEV)
-    env = gym.make("AOT/OpenAnyPart-v0", obs_mode="raw", **kwargs)
+    env = make_any_part_env(source, args.dataset_dir)
     instances = env.unwrapped.sim_env.instances
     per_task = defaultdict(list)
     for inst in instances:

@@ -19,12 +19,11 @@ import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
-import gymnasium as gym
 import numpy as np
 import tyro
 from tqdm import tqdm
 
-import aot_envs  # noqa: F401
+from aot_envs import make_any_part_env
 from aot_envs.assets.sources import DEV_DATASET_DIR as DEV
 
 STILL = np.array([0, 0, 0, 0, 0, 0, 1], np.float32)
@@ -45,10 +44,7 @@ class Args:
 
 
 def run_source(source: str, args: Args) -> dict:
-    kwargs = dict(asset_source=source)
-    if source == "partnet":
-        kwargs["dataset_dir"] = args.dataset_dir or str(DEV)
-    env = gym.make("AOT/OpenAnyPart-v0", obs_mode="raw", **kwargs)
+    env = make_any_part_env(source, args.dataset_dir)
     rows = []
     for inst in tqdm(env.unwrapped.sim_env.instances, desc=source, unit="instance"):
         _, info = env.reset(seed=0, options={"object_id": inst.object_id, "joint": inst.joint})

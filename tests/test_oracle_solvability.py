@@ -1,14 +1,13 @@
 """Meta-World-style solvability: the ground-truth oracle opens the tasks' instances.
 
-The default suite runs a fast subset (one procedural instance per task, three dev objects); the full
+The default suite runs a fast subset (one procedural instance per task, four dev objects); the full
 measurement over every instance is `python bench/oracle_solvability.py` (results/oracle_solvability.json).
 """
 
 
-import gymnasium as gym
 import pytest
 
-import aot_envs  # noqa: F401
+from aot_envs import make_any_part_env
 from agents.oracle import run_episode
 from aot_envs.tasks import TASKS
 from aot_envs.assets.sources import DEV_DATASET_DIR as DEV
@@ -26,7 +25,7 @@ KNOWN_FAILURES: dict[str, str] = {}
 
 @pytest.fixture(scope="module")
 def procedural_env():
-    env = gym.make("AOT/OpenAnyPart-v0", obs_mode="raw", asset_source="procedural")
+    env = make_any_part_env("procedural")
     yield env
     env.close()
 
@@ -35,7 +34,7 @@ def procedural_env():
 def dev_env():
     if not DEV.is_dir():
         pytest.skip(f"dev objects absent: {DEV}")
-    env = gym.make("AOT/OpenAnyPart-v0", obs_mode="raw", asset_source="partnet", dataset_dir=str(DEV))
+    env = make_any_part_env("partnet", str(DEV))
     yield env
     env.close()
 

@@ -13,7 +13,8 @@
    fingers (switches, levers), and of its free edge. The first that the open gripper reaches without
    sweeping through the object or the ground (`gripper_collisions`, a box model of the Panda hand)
    wins. Levers are pinched near their far end, thin grips at half their thickness; buttons (travel
-   under `PRESS_TRAVEL_M`) are pressed.
+   under `PRESS_TRAVEL_M`) are pressed where a hand reaches the face behind their motion without
+   going through the ground (`_press`), else grasped like any small part.
 4. It calls `agents.controller.InteractionController`.
 
 The oracle reads privileged state (the part's mesh and joint); the controller it calls does not.
@@ -501,15 +502,11 @@ def ground_grasps(points: np.ndarray, kin: KinematicModel, front: np.ndarray | N
     if kin.joint_type == "prismatic" and kin.travel < PRESS_TRAVEL_M:
         # A button moves along its axis as it opens, so its exposed face is the one at the back
         # of the motion: press that face along the axis.
-        h = points @ force
-        face = points[h <= h.min() + PROTRUSION_DEPTH_M]
-        long_axis, short_axis, _ = _in_plane_axes(points, force)
-        sweep = ControllerConfig().pregrasp_distance
-        for closing in (short_axis, long_axis, np.cross(force, [0.0, 0.0, 1.0])):
-            grasp = _grasp_pose(force, closing, face.mean(0))
-            if gripper_collisions(grasp, np.zeros((0, 3)), sweep) == 0:  # the hand clears the ground
-                break
-        return [GroundedGrasp(grasp, "press", face, "button")]
+        press = _press(points, force)
+        if press is not None:
+            return [press]
+        # No hand reaches that face without going through the ground (a switch that slides up
+        # would be pressed from below): grasp the part like any other small part.
     directions = _outward_directions(points, kin, force, front)
     candidates: list[tuple[int, GroundedGrasp]] = []  # (kind rank, grasp)
     if handle_points is not None and len(handle_points) >= 4:
@@ -546,6 +543,23 @@ def ground_grasps(points: np.ndarray, kin: KinematicModel, front: np.ndarray | N
         ranked.append((key, GroundedGrasp(grasp, g.mode, g.region, g.kind)))
     ranked.sort(key=lambda r: r[0])
     return drop_repeats([g for _, g in ranked])
+
+
+def _press(points: np.ndarray, force: np.ndarray) -> GroundedGrasp | None:
+    """A press of a button's points (M, 3) along its opening direction `force`: the face at the back
+    of the motion, pushed with closed fingers, closing across the face's short side, then its long
+    side, then level. None if every such hand would sweep through the ground."""
+    h = points @ force
+    face = points[h <= h.min() + PROTRUSION_DEPTH_M]
+    long_axis, short_axis, _ = _in_plane_axes(points, force)
+    sweep = ControllerConfig().pregrasp_distance
+    for closing in (short_axis, long_axis, np.cross(force, [0.0, 0.0, 1.0])):
+        if np.linalg.norm(closing) < 0.5:  # level is undefined for a vertical press
+            continue
+        grasp = _grasp_pose(force, closing / np.linalg.norm(closing), face.mean(0))
+        if gripper_collisions(grasp, np.zeros((0, 3)), sweep) == 0:
+            return GroundedGrasp(grasp, "press", face, "button")
+    return None
 
 
 RETREAT_STEP_M = 0.004

@@ -377,3 +377,20 @@ def test_a_dragged_part_is_dragged_past_the_travel_a_pinch_would_stop_at():
                 finished[mode] = angle
                 break
     assert finished == {"grasp": 1.2, "hook": 2.1}
+
+
+def test_a_button_is_pressed_but_a_slide_the_hand_cannot_press_from_below_is_pinched():
+    # A 2 x 1 x 1.2 cm knob on a panel facing -x, 4 cm above the ground, with 1.2 cm of travel
+    # (under PRESS_TRAVEL_M). Pushed into the panel (+x) it is a button, pressed from the front.
+    knob = box_surface((-0.01, -0.01, 0.034), (0.0, 0.01, 0.046), step=0.002)
+    front = np.array([-1.0, 0.0, 0.0])
+    button = KinematicModel("prismatic", np.array([1.0, 0.0, 0.0]), knob.mean(0), 0.012)
+    g = ground_grasp(knob, button, front=front)
+    assert g.mode == "press" and g.kind == "button"
+    np.testing.assert_allclose(g.grasp[:3, 2], [1.0, 0.0, 0.0], atol=1e-6)
+    # Sliding up (+z), its face at the back of the motion faces the ground 4 cm below: no hand
+    # presses it from there, so it is pinched like any small part, never approached from below.
+    slide = KinematicModel("prismatic", np.array([0.0, 0.0, 1.0]), knob.mean(0), 0.012)
+    g = ground_grasp(knob, slide, front=front)
+    assert g.mode == "grasp"
+    assert g.grasp[2, 2] < 0.5  # the approach (TCP +z) does not point up

@@ -203,6 +203,18 @@ def gripper_collisions(grasp: np.ndarray, points: np.ndarray, sweep: float, clos
     return hits
 
 
+FINGER_TIP_M = 0.009
+"""The fingers' length past the TCP, which `FINGER_BOX_M` leaves out."""
+
+
+def fingertip_collisions(grasp: np.ndarray, points: np.ndarray) -> int:
+    """How many of `points` (K, 3) the closed fingers at `grasp` (4, 4) overlap, their tips included
+    (where a hook's fingers must find free space under a grip)."""
+    local = (points - grasp[:3, 3]) @ grasp[:3, :3]
+    tip = np.array([0.0, 0.0, FINGER_TIP_M])
+    return sum(int(np.all((local >= lo) & (local <= hi + tip), axis=1).sum()) for lo, hi in _gripper_boxes(closed=True)[1:])
+
+
 def path_collisions(grasp: np.ndarray, kin: KinematicModel, obstacles: np.ndarray | None) -> int:
     """The most of `obstacles` (K, 3), the rest of the object, that the closed gripper holding the part
     at `grasp` (4, 4) overlaps at any of `PATH_FRACTIONS` of the opening (0 without obstacles): a hand
@@ -487,8 +499,11 @@ def ground_grasps(points: np.ndarray, kin: KinematicModel, front: np.ndarray | N
     front-most end with closed fingers (hooks of the whole part), then the part's free edge.
 
     Those the gripper reaches without sweeping through the object or the ground (`gripper_collisions`),
-    at their planned depth or backed off (`_least_obstructed_depth`), come first, ordered by: pinches
-    before hooks (a hook is for a handle no pinch reaches: on three procedural washing-machine doors
+    at their planned depth or backed off (`_least_obstructed_depth`), come first, ordered by: a hook
+    that lifts the part from under its handle (`_lifts`: a lid, a bucket handle), with room for the
+    closed fingers there, tips included (`fingertip_collisions`), first (a pinch's friction lost heavy
+    lids as they rose: on the procedural test split the hook opened 3 trash-can lids that pinches had
+    not, and lost none); then pinches before hooks (a hook is for a handle no pinch reaches: on three procedural washing-machine doors
     the hook lost the handle at 3% open, and a backed-off pinch opened them); with leverage before
     without; an opening path clear of the rest of the object (`path_collisions`) before one that
     jams; planned depth before backed off; then kind and candidate order. The rest follow by how
@@ -537,7 +552,8 @@ def ground_grasps(points: np.ndarray, kin: KinematicModel, front: np.ndarray | N
         no_leverage = kin.joint_type == "revolute" and kin.radius(grasp[:3, 3]) < 2 * FINGER_PAD_HALF_WIDTH_M
         if hits <= COLLISION_TOLERANCE:  # the docstring's order: pinch, leverage, clear path, depth, kind
             jams = path_collisions(grasp, kin, obstacles) > COLLISION_TOLERANCE
-            key = (0, g.kind == "hook", no_leverage, jams, grasp is not g.grasp, rank, index)
+            lifts = g.kind == "hook" and _lifts(grasp, kin) and fingertip_collisions(grasp, blockers) <= COLLISION_TOLERANCE
+            key = (0, not lifts, g.kind == "hook", no_leverage, jams, grasp is not g.grasp, rank, index)
         else:
             key = (1, hits, rank, no_leverage, index)
         ranked.append((key, GroundedGrasp(grasp, g.mode, g.region, g.kind)))
@@ -560,6 +576,20 @@ def _press(points: np.ndarray, force: np.ndarray) -> GroundedGrasp | None:
         if gripper_collisions(grasp, np.zeros((0, 3)), sweep) == 0:
             return GroundedGrasp(grasp, "press", face, "button")
     return None
+
+
+LIFT_COS = 0.7
+"""A hook lifts when the part's opening motion at the grasp is within acos(this) of straight up ..."""
+ACROSS_COS = 0.3
+"""... and the hook is approached across that motion (|approach . motion| under this), its closed
+fingers under the grip."""
+
+
+def _lifts(grasp: np.ndarray, kin: KinematicModel) -> bool:
+    """Whether closed fingers at `grasp` (4, 4), dragged along the opening, lift the part from under its
+    grip (see `LIFT_COS`)."""
+    motion = kin.force_direction(grasp[:3, 3])
+    return bool(motion[2] > LIFT_COS and abs(grasp[:3, 2] @ motion) < ACROSS_COS)
 
 
 RETREAT_STEP_M = 0.004

@@ -394,3 +394,27 @@ def test_a_button_is_pressed_but_a_slide_the_hand_cannot_press_from_below_is_pin
     g = ground_grasp(knob, slide, front=front)
     assert g.mode == "grasp"
     assert g.grasp[2, 2] < 0.5  # the approach (TCP +z) does not point up
+
+
+def _lid_with_handle(wall_x: float):
+    """A 40 x 30 cm lid hinged about +y at its back (x = 0.2), so its front rises, with a 10 cm bar
+    handle in front of it (x -0.23..-0.21), on a body whose front wall stands at x = wall_x."""
+    lid = box_surface((-0.2, -0.15, 0.50), (0.2, 0.15, 0.52), step=0.01)
+    handle = box_surface((-0.23, -0.05, 0.50), (-0.21, 0.05, 0.52), step=0.004)
+    body = box_surface((wall_x, -0.15, 0.05), (0.2, 0.15, 0.495), step=0.01)
+    kin = KinematicModel("revolute", np.array([0.0, 1.0, 0.0]), np.array([0.2, 0.0, 0.51]), 1.6)
+    return np.concatenate([lid, handle]), handle, body, kin
+
+
+def test_a_lid_is_lifted_from_under_its_handle_where_the_closed_fingers_fit():
+    # Closed fingers under the handle lift the lid against gravity (form closure), where a pinch
+    # holds it by friction only: the lifting hook comes first.
+    part, handle, body, kin = _lid_with_handle(wall_x=-0.2)
+    g = ground_grasp(part, kin, front=np.array([-1.0, 0.0, 0.0]), obstacles=body, handle_points=handle)
+    assert g.kind == "hook" and g.mode == "hook"
+    assert g.grasp[2, 3] < 0.50  # under the handle
+    np.testing.assert_allclose(g.grasp[:3, 2], [1.0, 0.0, 0.0], atol=0.05)  # approached from the front
+    # A body wall flush under the handle leaves no room for the fingertips there: the pinch wins.
+    part, handle, body, kin = _lid_with_handle(wall_x=-0.215)
+    g = ground_grasp(part, kin, front=np.array([-1.0, 0.0, 0.0]), obstacles=body, handle_points=handle)
+    assert g.kind == "handle" and g.mode == "grasp"

@@ -125,9 +125,9 @@ def speed(cfg: EvalConfig) -> dict:
                 "encoder": asdict(EncoderConfig.preset(preset)),
             }
             print(f"speed {preset}/{net_kind}: {res[f'{preset}/{net_kind}']['samples_per_s']:.2f} samples/s")
-    res["note"] = ("measured on this machine's 2 CPU cores while other jobs shared them; "
-                   f"batch {cfg.speed_batch}, torch threads {torch.get_num_threads()}, load average "
-                   f"{os.getloadavg()[0]:.1f} at the end")
+    # The load average says whether other jobs shared the cores (it includes this run's own threads).
+    res["note"] = (f"measured on {os.cpu_count()} CPU cores; batch {cfg.speed_batch}, torch threads "
+                   f"{torch.get_num_threads()}, load average {os.getloadavg()[0]:.1f} at the end")
     return res
 
 
@@ -315,9 +315,8 @@ def _training_note(weights: Path) -> str:
                          f"synthetic samples in {m['wall_s']:.0f} s")
     return ("targets are checked under `targets` (gap = how far from the target). The env section measures the "
             "whole perception pipeline: visibility-aware segmentation and the joint fit started from the "
-            "kinematic net's estimate. The shipped weights are a first short CPU training (" + "; ".join(parts)
-            + "), far below the ~2 h default budget, so the networks alone are near chance (the synthetic "
-            "section); see docs/aotnet.md.")
+            "kinematic net's estimate. The shipped weights' training: " + "; ".join(parts)
+            + " (the networks alone are measured in the synthetic section); see docs/aotnet.md.")
 
 
 def _sim_env(env):

@@ -503,8 +503,9 @@ def ground_grasps(points: np.ndarray, kin: KinematicModel, front: np.ndarray | N
     that lifts the part from under its handle (`_lifts`: a lid, a bucket handle), with room for the
     closed fingers there, tips included (`fingertip_collisions`), first (a pinch's friction lost heavy
     lids as they rose: on the procedural test split the hook opened 3 trash-can lids that pinches had
-    not, and lost none); then pinches before hooks (a hook is for a handle no pinch reaches: on three procedural washing-machine doors
-    the hook lost the handle at 3% open, and a backed-off pinch opened them); with leverage before
+    not, and lost none); then pinches before hooks (a hook is for a handle no pinch reaches: on three
+    procedural washing-machine doors the hook lost the handle at 3% open, and a backed-off pinch
+    opened them); with leverage before
     without; an opening path clear of the rest of the object (`path_collisions`) before one that
     jams; planned depth before backed off; then kind and candidate order. The rest follow by how
     obstructed they are. A grasp that repeats a better one is dropped (`drop_repeats`): the list is
@@ -550,7 +551,7 @@ def ground_grasps(points: np.ndarray, kin: KinematicModel, front: np.ndarray | N
         # pinched toggle) turns inside the fingers, so a small part's push at its end comes first.
         # (Preferring leverage more broadly moved door grasps off their handles.)
         no_leverage = kin.joint_type == "revolute" and kin.radius(grasp[:3, 3]) < 2 * FINGER_PAD_HALF_WIDTH_M
-        if hits <= COLLISION_TOLERANCE:  # the docstring's order: pinch, leverage, clear path, depth, kind
+        if hits <= COLLISION_TOLERANCE:  # the docstring's order: lift, pinch, leverage, clear path, depth, kind
             jams = path_collisions(grasp, kin, obstacles) > COLLISION_TOLERANCE
             lifts = g.kind == "hook" and _lifts(grasp, kin) and fingertip_collisions(grasp, blockers) <= COLLISION_TOLERANCE
             key = (0, not lifts, g.kind == "hook", no_leverage, jams, grasp is not g.grasp, rank, index)

@@ -185,6 +185,18 @@ def test_the_view_depth_tells_in_front_behind_and_off_the_seen_surface():
     assert float(-points.grad[0] @ ray) > 0 and float(points.grad[1].abs().sum()) == 0.0
 
 
+def test_a_point_behind_the_camera_lies_off_the_seen_surface():
+    # A fit's translation can carry points behind the camera, where the ray coordinates flip sign:
+    # that must cost, not pay (a negative "off" made the cost unbounded below).
+    wall, _, eye = _wall_and_box()
+    view = ViewDepth.build(wall, eye)
+    back = (eye - wall.mean(0)) / (eye - wall.mean(0)).norm()
+    behind = eye + 0.5 * back + 0.3 * torch.linalg.cross(back, torch.tensor([0.0, 0.0, 1.0]))  # and aside
+    ahead, off = view.gap(behind[None])
+    assert torch.isnan(ahead[0]) and float(off[0]) > 0.5
+    assert float(view.hidden_fit_cost(behind[None, None], contact=1.0)[0]) > 0.5
+
+
 def test_the_hidden_translation_puts_the_box_back_flush_with_the_wall():
     wall, box, eye = _wall_and_box()
     direction, amount, _ = fit_hidden_translation(box, wall, eye)

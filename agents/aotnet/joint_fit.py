@@ -310,7 +310,7 @@ class ViewDepth:
             to = self.nearest_seen[ij[:, 0], ij[:, 1]]
         hit = torch.isfinite(seen)
         ahead = torch.where(hit, torch.where(hit, seen, depth) - depth, torch.tensor(float("nan")))
-        off = torch.where(hit, torch.zeros_like(depth), ((rays - to).pow(2).sum(-1).add(1e-12).sqrt() + self.cell) * depth)
+        off = torch.where(hit, torch.zeros_like(depth), ((rays - to).pow(2).sum(-1).add(1e-12).sqrt() + self.cell) * depth.abs())
         return ahead.reshape(shape), off.reshape(shape)
 
     def hidden_fit_cost(self, points: Tensor, contact: float) -> Tensor:

@@ -3,7 +3,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: setup system python test table bench train-rl clean
+.PHONY: setup system python test table bench measure train-rl clean
 
 setup: system python
 
@@ -30,8 +30,18 @@ table: setup
 train-rl: setup
 	$(PY) -m agents.rl.baselines --steps 100000
 
+# Speed and memory (minutes): results/bench/{aot_render,env_speed,rl_speed}.json, and procedural
+# generation time (printed).
+SPEED_BENCHES = bench/aot_render.py bench/env_speed.py bench/rl_speed.py bench/procedural_generation.py
+# Accuracy and solvability measurements (about an hour in all): results/oracle_solvability.json,
+# results/aotnet_eval.json (its synthetic section), results/bench/{untouched_drift,rl_learning_sanity}.json.
+MEASUREMENTS = bench/oracle_solvability.py bench/aotnet_eval.py bench/untouched_drift.py bench/rl_learning_sanity.py
+
 bench: setup
-	@for b in bench/*.py; do echo "== $$b"; $(PY) $$b || exit 1; done
+	@for b in $(SPEED_BENCHES); do echo "== $$b"; $(PY) $$b || exit 1; done
+
+measure: setup
+	@for b in $(MEASUREMENTS); do echo "== $$b"; $(PY) $$b || exit 1; done
 
 clean:
 	rm -rf $(VENV) .pytest_cache

@@ -36,7 +36,8 @@ class EvalConfig:
     """Build the full default table: every policy (untrained RL rows are marked, not run), every
     task, written to results/eval.json, results/table.md, results/success_by_task.png and the README."""
     policies: str = "oracle,aotnet"
-    """Comma-separated policies, or `all`: oracle, aotnet, sac/raw, sac/raw_jp, sac/aot, tqc/raw, tqc/raw_jp, tqc/aot."""
+    """Comma-separated policies, or `all`: oracle, aotnet, sac/raw, sac/raw_jp, sac/aot, tqc/raw, tqc/raw_jp,
+    tqc/aot, sb3-sac/raw_jp."""
     tasks: str = "all"
     """Comma-separated task names (e.g. OpenDoor,OpenCabinetDrawer), or `all` for the 17 tasks."""
     episodes: int = 5

@@ -10,9 +10,11 @@
    handle (the visuals PartNet-Mobility labels `handle`, when the part has any; else what protrudes
    along the opening direction, the front or the axis, down to a knob seen as one point that stands
    `KNOB_MIN_PROUD_M` proud), of the whole part where it fits between the
-   fingers (switches, levers), and of its free edge. The first that the open gripper reaches without
-   sweeping through the object or the ground (`gripper_collisions`, a box model of the Panda hand)
-   wins. Levers are pinched near their far end, thin grips at half their thickness; buttons (travel
+   fingers (switches, levers), hooks behind a labelled handle, pushes of a small revolute part's
+   end, and its free edge. They are ranked as `ground_grasps` documents: those the gripper reaches
+   without sweeping through the object or the ground (`gripper_collisions`, a box model of the
+   Panda hand) first, a hook that lifts a lid from under its handle before any pinch, pinches
+   before hooks; the controller falls back down the list when a grasp fails. Levers are pinched near their far end, thin grips at half their thickness; buttons (travel
    under `PRESS_TRAVEL_M`) are pressed where a hand reaches the face behind their motion without
    going through the ground (`_press`), else grasped like any small part.
 4. It calls `agents.controller.InteractionController`.

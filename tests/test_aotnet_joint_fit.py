@@ -185,6 +185,17 @@ def test_the_view_depth_tells_in_front_behind_and_off_the_seen_surface():
     assert float(-points.grad[0] @ ray) > 0 and float(points.grad[1].abs().sum()) == 0.0
 
 
+def test_the_view_depth_of_a_cloud_with_repeated_points_is_that_of_its_distinct_points():
+    # Env clouds of small or distant objects repeat points (fewer pixels than the cloud's size);
+    # five repeats made every point its own 4th neighbour, and the grid's cells 1e-6 wide.
+    wall, _, eye = _wall_and_box()
+    distinct = wall[::10]
+    repeated = ViewDepth.build(distinct.repeat(8, 1), eye)
+    once = ViewDepth.build(distinct, eye)
+    assert repeated.depth.shape == once.depth.shape and torch.equal(repeated.depth, once.depth)
+    assert repeated.depth_tolerance == once.depth_tolerance > 0
+
+
 def test_a_point_behind_the_camera_lies_off_the_seen_surface():
     # A fit's translation can carry points behind the camera, where the ray coordinates flip sign:
     # that must cost, not pay (a negative "off" made the cost unbounded below).

@@ -272,8 +272,13 @@ class ViewDepth:
     def build(cls, surface: Tensor, eye: Tensor, k: int = 4, ray_factor: float = 2.0) -> "ViewDepth":
         """From the view's points surface (S, 3) and camera position eye (3,). Rays match within
         `ray_factor` times the median ray spacing to the k-th neighbour; the depth tolerance is the
-        points' k-th neighbour spacing (as in `segment.visibility`)."""
+        points' k-th neighbour spacing (as in `segment.visibility`). Repeated points count once (a
+        render with fewer pixels than the cloud's size is resampled with repeats, and a point
+        repeated k times is its own k-th neighbour: spacing 0, and a grid of 1e-6 cells)."""
         from scipy.ndimage import distance_transform_edt
+
+        distinct = torch.unique(surface, dim=0)
+        surface = distinct if len(distinct) < len(surface) else surface  # (unique sorts: keep the order otherwise)
 
         forward = surface.mean(0) - eye
         forward = forward / forward.norm().clamp_min(1e-9)

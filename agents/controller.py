@@ -51,6 +51,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+ACTION_DIM = 7
+"""(dx, dy, dz, rx, ry, rz, gripper), see the module docstring."""
 POS_SCALE = 0.1
 """Metres of TCP translation per unit of action."""
 ROT_SCALE = -0.1
@@ -304,7 +306,7 @@ class InteractionController:
     def _move_to(self, tcp: np.ndarray, target: np.ndarray, gripper: float) -> np.ndarray:
         pos_err = target[:3, 3] - tcp[:3, 3]
         rot_err = rotation_log(target[:3, :3] @ tcp[:3, :3].T)
-        a = np.zeros(7, np.float32)
+        a = np.zeros(ACTION_DIM, np.float32)
         a[:3] = np.clip(self.config.gain * pos_err / POS_SCALE, -1, 1)
         r = rot_err / ROT_SCALE
         n = np.linalg.norm(r)

@@ -17,7 +17,7 @@ Every mode shares the agent's state; the modes differ in what they add (DESIGN.m
 | `joint_pivot` | (3,) | raw_jp | a point on the axis, world, m (the joint origin for prismatic joints) |
 | `joint_limits` | (2,) | raw_jp | lower, upper (rad or m, after scaling) |
 | `part_pose` | (7,) | raw_jp | the moving link's pose (position, quaternion w x y z), world |
-| `aot` | (D,) | aot_gt, aot | the AOT vector (`aot_vector_layout`) |
+| `aot` | (D,) | aot_gt, aot | the AOT vector (`aot_vector_layout`); in `aot`, zeros where `cloud_valid` is 0 (nothing to perceive) |
 
 Values are clipped into the spaces' finite bounds (a gripper flown beyond `WORKSPACE_M` reads as
 being on its border), so every observation is inside its space.

@@ -156,6 +156,24 @@ def test_hidden_part_gives_a_flagged_zero_cloud(source):
     env.close()
 
 
+def test_hidden_part_gives_a_flagged_zero_aot_vector(source):
+    # AOTNet has nothing to perceive; the observation says so instead of the reset raising.
+    env = gym.make("AOT/OpenCabinetDrawer-v0", obs_mode="aot", camera=CameraSpec(far=0.05), **source)
+    obs, _ = env.reset(seed=0)
+    assert obs["cloud_valid"].tolist() == [0.0, 0.0]
+    assert obs["aot"].shape == env.observation_space["aot"].shape and (obs["aot"] == 0).all()
+    assert env.unwrapped.sim_env.aot_perception is None
+    # AOTNet's policy holds still (and fails the episode) rather than raising.
+    from agents.aotnet.policy import AOTNetAgent
+
+    agent = AOTNetAgent()
+    agent.reset(obs, {})
+    action = agent.act(obs)
+    assert action.shape == env.action_space.shape and (action == 0).all()
+    env.step(action)
+    env.close()
+
+
 def test_flung_open_part_is_not_a_success(raw_env):
     raw_env.reset(seed=0)
     base = raw_env.unwrapped.sim_env

@@ -4,7 +4,9 @@
 per reset, after rendering the goal clouds. It runs `agents.aotnet.perceive.perceive` on the env's
 `cloud_initial` / `cloud_final` and `camera_eye` with the shipped weights and encodes the result with
 `aot_envs.observations.encode_aot`. The full `Perception` record (confidences, `low_confidence`,
-latency) is left on the env as `env.aot_perception` for agents that want it.
+latency) is left on the env as `env.aot_perception` for agents that want it. Where a goal cloud is
+empty (`cloud_valid` 0: the camera saw nothing of the object) the vector is zeros and
+`env.aot_perception` is None.
 
 Limits are encoded as (0, estimated range): the joint's motion from the initial to the final
 state, radians or metres. For a prismatic joint the pivot slot holds the moving part's centroid.
@@ -38,8 +40,12 @@ def perceive(env) -> np.ndarray:
     base = getattr(base, "sim_env", base)  # the gymnasium wrapper's ManiSkill task
     valid = np.asarray(getattr(base, "cloud_valid", [1.0, 1.0]))
     if (valid < 0.5).any():
-        raise ValueError("the env's initial or final cloud is empty (cloud_valid == 0): the camera does not see "
-                         "the object; check the env's camera placement")
+        # The camera saw nothing of the object: nothing to perceive. As for the clouds themselves
+        # (zeros), the observation's `cloud_valid` says so, and the vector is zeros, never NaN.
+        from aot_envs.observations import aot_vector_layout
+
+        base.aot_perception = None
+        return np.zeros(aot_vector_layout().dim, np.float32)
     initial = torch.as_tensor(np.asarray(base.cloud_initial), dtype=torch.float32)
     final = torch.as_tensor(np.asarray(base.cloud_final), dtype=torch.float32)
     eye = torch.as_tensor(np.asarray(base.camera_eye), dtype=torch.float32)

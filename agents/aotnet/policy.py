@@ -24,7 +24,7 @@ import numpy as np
 import torch
 
 from agents.aotnet.perceive import AOTNetModels, Perception, load_default_model, perceive
-from agents.controller import InteractionController, KinematicModel
+from agents.controller import ACTION_DIM, InteractionController, KinematicModel
 from agents.oracle import GroundedGrasp, drop_repeats, ground_grasps
 
 MIN_TRAVEL = {"revolute": 0.2, "prismatic": 0.02}
@@ -93,8 +93,16 @@ class AOTNetAgent:
         self.model = self.model if self.model is not None else load_default_model()
         self.controller: InteractionController | None = None
         self.diagnostics: dict = {}
+        self._blind = False
 
     def reset(self, obs: dict, info: dict, env=None) -> None:
+        self._blind = bool((np.asarray(obs.get("cloud_valid", [1.0, 1.0])) < 0.5).any())
+        if self._blind:
+            # The camera saw nothing of the object (the clouds are zeros): nothing to perceive or
+            # grasp, so the hand holds still and the episode fails, instead of the reset raising.
+            self.controller, self.perception, self.kinematics = None, None, None
+            self.diagnostics = {"no_goal_cloud": True}
+            return
         initial = np.asarray(obs["cloud_initial"], np.float64)
         final = np.asarray(obs["cloud_final"], np.float64)
         eye = obs.get("camera_eye")
@@ -136,6 +144,8 @@ class AOTNetAgent:
         }
 
     def act(self, obs: dict, info: dict | None = None) -> np.ndarray:
+        if self._blind:  # a zero action: the hand holds still
+            return np.zeros(ACTION_DIM, np.float32)
         if self.controller is None:
             raise RuntimeError("AOTNetAgent.act before reset")
         return self.controller.act(obs)

@@ -14,9 +14,10 @@
    end, and its free edge. They are ranked as `ground_grasps` documents: those the gripper reaches
    without sweeping through the object or the ground (`gripper_collisions`, a box model of the
    Panda hand) first, a hook that lifts a lid from under its handle before any pinch, pinches
-   before hooks; the controller falls back down the list when a grasp fails. Levers are pinched near their far end, thin grips at half their thickness; buttons (travel
-   under `PRESS_TRAVEL_M`) are pressed where a hand reaches the face behind their motion without
-   going through the ground (`_press`), else grasped like any small part.
+   before hooks; the controller falls back down the list when a grasp fails. Levers are pinched
+   near their far end, thin grips at half their thickness; buttons (travel under `PRESS_TRAVEL_M`)
+   are pressed where a hand reaches the face behind their motion without going through the ground
+   (`_press`), else grasped like any small part.
 4. It calls `agents.controller.InteractionController`.
 
 The oracle reads privileged state (the part's mesh and joint); the controller it calls does not.

@@ -190,16 +190,26 @@ def _gripper_boxes(closed: bool = False) -> list[tuple[np.ndarray, np.ndarray]]:
     return [HAND_BOX_M, FINGER_BOX_M, other]
 
 
+def _in_grasp_frame(grasp: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Points (K, 3) in the frame of grasp (4, 4): (K, 3)."""
+    return (points - grasp[:3, 3]) @ grasp[:3, :3] if len(points) else np.zeros((0, 3))
+
+
+def _count_in_box(local: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> int:
+    """How many of the points local (K, 3) lie in the axis-aligned box [lo, hi]."""
+    return int(np.all((local >= lo) & (local <= hi), axis=1).sum())
+
+
 def gripper_collisions(grasp: np.ndarray, points: np.ndarray, sweep: float, closed: bool = False) -> int:
     """How many of `points` (K, 3) the gripper (open, or `closed` for a hook) passes through on its way
     from `sweep` m behind the grasp (4, 4) to the grasp, along its approach; a gripper that would go
     below the ground counts as colliding with every point (returns K + 1)."""
     rot, origin = grasp[:3, :3], grasp[:3, 3]
-    local = (points - origin) @ rot if len(points) else np.zeros((0, 3))
+    local = _in_grasp_frame(grasp, points)
     hits = 0
     for lo, hi in _gripper_boxes(closed):
         lo_swept = lo - np.array([0.0, 0.0, sweep])
-        hits += int(np.all((local >= lo_swept) & (local <= hi), axis=1).sum())
+        hits += _count_in_box(local, lo_swept, hi)
         corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo_swept[2], hi[2])])
         if (corners @ rot.T + origin)[:, 2].min() < GROUND_Z_M + GROUND_CLEARANCE_M:
             return len(points) + 1
@@ -213,9 +223,10 @@ FINGER_TIP_M = 0.009
 def fingertip_collisions(grasp: np.ndarray, points: np.ndarray) -> int:
     """How many of `points` (K, 3) the closed fingers at `grasp` (4, 4) overlap, their tips included
     (where a hook's fingers must find free space under a grip)."""
-    local = (points - grasp[:3, 3]) @ grasp[:3, :3]
+    local = _in_grasp_frame(grasp, points)
     tip = np.array([0.0, 0.0, FINGER_TIP_M])
-    return sum(int(np.all((local >= lo) & (local <= hi + tip), axis=1).sum()) for lo, hi in _gripper_boxes(closed=True)[1:])
+    _hand, *fingers = _gripper_boxes(closed=True)
+    return sum(_count_in_box(local, lo, hi + tip) for lo, hi in fingers)
 
 
 def path_collisions(grasp: np.ndarray, kin: KinematicModel, obstacles: np.ndarray | None) -> int:

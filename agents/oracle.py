@@ -29,7 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from agents.controller import ControllerConfig, InteractionController, KinematicModel
+from agents.controller import ControllerConfig, InteractionController, KinematicModel, rotation_about
 
 PRESS_TRAVEL_M = 0.015
 """Prismatic parts that travel less than this are pressed, not pulled."""
@@ -357,8 +357,9 @@ def _pinches(region: np.ndarray, outward: np.ndarray, kin: KinematicModel,
     if len(top) < MIN_GRIP_POINTS:
         return []
     if _in_plane_axes(top, outward)[2].min() >= MAX_PINCH_WIDTH_M:
-        # Too wide to pinch as a whole: the top may be several pieces (a wheel's hub and spokes).
-        pieces = _pieces(top)
+        # Too wide to pinch as a whole: the top may be several pieces (a wheel's hub and spokes,
+        # a handle beside a panel's raised rim).
+        pieces = _pieces(top, piece_gap(under))
         if len(pieces) > 1:
             return [p for piece in pieces for p in _pinches(piece, outward, kin, under)]
         return []
@@ -402,6 +403,39 @@ def _pinches(region: np.ndarray, outward: np.ndarray, kin: KinematicModel,
                 continue
             grasp = _grasp_pose(-outward, closing, center + (top_h - center @ outward - depth) * outward)
             out.append((grasp, top))
+    return out + _turned_about_approach(out, outward, kin)
+
+
+AXIAL_APPROACH_COS = 0.9
+"""A pinch approached from above within acos(this) of a vertical revolute axis (a faucet's knob or
+handle, from along its axis) ..."""
+ROUND_RATIO = 1.5
+"""... on a grip no longer than this many times its width (a knob, not a lever seen end on) ..."""
+TURNED_CLOSINGS = 6
+"""... may close across any direction, and every closing keeps the hand level: it is also offered
+turned about its approach by multiples of pi / TURNED_CLOSINGS, so that `path_collisions` can pick a
+hand that clears the rest of the object (a faucet's column) as the part turns. (Along a level axis
+the closing was chosen to keep the hand's wide side off the ground; turned, a bucket handle's hub
+pinch lost the handle.)"""
+
+
+def _turned_about_approach(pinches: list[tuple[np.ndarray, np.ndarray]], outward: np.ndarray,
+                           kin: KinematicModel) -> list[tuple[np.ndarray, np.ndarray]]:
+    """The turned copies of `pinches` ((grasp (4, 4), grip points) pairs) of a round grip approached from
+    above along a vertical revolute axis (see `TURNED_CLOSINGS`); none otherwise."""
+    if kin.joint_type != "revolute" or abs(outward @ kin.axis) < AXIAL_APPROACH_COS or outward[2] < AXIAL_APPROACH_COS:
+        return []
+    out = []
+    for grasp, grip in pinches:
+        if len(grip) < 3:
+            continue
+        long_ext, short_ext = _in_plane_axes(grip, outward)[2]
+        if long_ext > ROUND_RATIO * short_ext:
+            continue
+        for k in range(1, TURNED_CLOSINGS):
+            turned = grasp.copy()
+            turned[:3, :3] = rotation_about(grasp[:3, 2], np.pi * k / TURNED_CLOSINGS) @ grasp[:3, :3]
+            out.append((turned, grip))
     return out
 
 
@@ -458,20 +492,47 @@ def _hooks(region: np.ndarray, outward: np.ndarray, kin: KinematicModel,
     behind = top.mean(0) + ((top @ force).min() - top.mean(0) @ force - HOOK_CLEARANCE_M) * force
     depth = np.clip(thickness / 2, MIN_FINGER_DEPTH_M, FINGER_DEPTH_M)
     grasp = _grasp_pose(-outward, closing, behind + (top_h - behind @ outward - depth) * outward)
-    return [(grasp, top)]
+    hooks = [(grasp, top)]
+    # The same hook with the hand level (its wide side horizontal), unless it is already: a tilted
+    # hand beside a faucet's low lever would reach under the floor, a level one does not.
+    level = np.cross(-outward, [0.0, 0.0, 1.0])
+    if np.linalg.norm(level) > 0.5 and abs(level @ closing) / np.linalg.norm(level) <= LEVEL_COS:
+        hooks.append((_grasp_pose(-outward, level / np.linalg.norm(level), grasp[:3, 3]), top))
+    return hooks
+
+
+LEVEL_COS = 0.98
+"""A hook whose closing lies within acos(this) of level is level already."""
 
 
 PIECE_GAP_M = 0.008
-"""Points closer than this belong to the same piece of a protrusion."""
+"""Points closer than this belong to the same piece of a protrusion, on densely sampled surfaces ..."""
+PIECE_GAP_SPACINGS = 1.5
+"""... and on sparse ones, points closer than this many times the surface's sampling spacing (the median
+distance of its points to their nearest neighbour, `piece_gap`). A camera cloud samples a cabinet's
+door about 1 cm apart: at a fixed 8 mm gap every piece of a door's protruding top was a point or two,
+each dropped, and its handle went unseen (an AOTNet table door grasped from the side). The oracle's
+mesh samples lie 2-7 mm apart (median 2 mm on the procedural test and dev parts): its gap stays 8 mm
+but on the largest doors (up to 10 mm)."""
 
 
-def _pieces(points: np.ndarray) -> list[np.ndarray]:
-    """The connected pieces of a point set (M, 3) (neighbours within `PIECE_GAP_M`), largest first,
-    each of at least 4 points."""
+def piece_gap(support: np.ndarray) -> float:
+    """The gap (m) within which points of a protrusion on the surface sampled by `support` (S, 3) connect."""
+    from scipy.spatial import cKDTree
+
+    if len(support) < 2:
+        return PIECE_GAP_M
+    nearest = cKDTree(support).query(support, k=2)[0][:, 1]
+    return max(PIECE_GAP_M, PIECE_GAP_SPACINGS * float(np.median(nearest)))
+
+
+def _pieces(points: np.ndarray, gap: float = PIECE_GAP_M) -> list[np.ndarray]:
+    """The connected pieces of a point set (M, 3) (neighbours within `gap` m), largest first, each of at
+    least 4 points."""
     from scipy.sparse.csgraph import connected_components
     from scipy.spatial import cKDTree
 
-    graph = cKDTree(points).sparse_distance_matrix(cKDTree(points), PIECE_GAP_M, output_type="coo_matrix")
+    graph = cKDTree(points).sparse_distance_matrix(cKDTree(points), gap, output_type="coo_matrix")
     n, labels = connected_components(graph, directed=False)
     pieces = [points[labels == k] for k in range(n)]
     return sorted([p for p in pieces if len(p) >= 4], key=len, reverse=True)

@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 
 from agents.controller import MAX_SAG_LEAD_RAD, InteractionController, KinematicModel, rotation_about
-from agents.oracle import (COLLISION_TOLERANCE, DISTINCT_GRASP_M, _grip_continues_past_fingers, _pieces, gripper_collisions,
+from agents.oracle import (COLLISION_TOLERANCE, DISTINCT_GRASP_M, TURNED_CLOSINGS, _grasp_pose, _grip_continues_past_fingers,
+                           _hooks, _pieces, _turned_about_approach, gripper_collisions,
                            ground_grasp, ground_grasps, path_collisions)
 
 
@@ -114,6 +115,62 @@ def test_pieces_splits_separate_blobs():
     b = box_surface((0.1, 0, 0), (0.12, 0.02, 0.02), step=0.004)
     pieces = _pieces(np.concatenate([a, b]))
     assert sorted(len(p) for p in pieces) == sorted([len(a), len(b)])
+
+
+def test_a_handle_beside_a_rim_is_found_on_a_sparse_cloud(monkeypatch):
+    # A camera cloud of a door facing -x, sampled 1.2 cm apart: a bar handle 2 cm proud near the free
+    # edge and, 20 cm above it, a strip along that edge just as proud. Both are the face's top: too wide to pinch as one, so the
+    # top is split into pieces, which on this sampling connect only within its spacing.
+    step = 0.012
+    face = box_surface((-0.02, 0.0, 0.5), (0.0, 0.5, 1.5), step=step)
+    face = face[face[:, 0] < -0.019]
+    bar = box_surface((-0.04, 0.40, 0.90), (-0.02, 0.44, 1.10), step=step)
+    rim = box_surface((-0.04, 0.30, 1.30), (-0.02, 0.50, 1.32), step=step)
+    kin = KinematicModel("revolute", np.array([0.0, 0.0, 1.0]), np.array([0.0, 0.0, 1.0]), 1.5)
+    part = np.concatenate([face, bar, rim])
+
+    def bar_pinches():
+        return [g for g in ground_grasps(part, kin, front=np.array([-1.0, 0.0, 0.0]))
+                if g.kind == "handle" and np.linalg.norm(g.grasp[1:3, 3] - [0.42, 1.0]) < 0.1
+                and g.grasp[:3, 2] @ [1.0, 0.0, 0.0] > 0.9]
+
+    assert bar_pinches()  # approached from the front, on the bar
+    monkeypatch.setattr("agents.oracle.PIECE_GAP_SPACINGS", 0.0)  # the fixed 8 mm gap: every piece a point
+    assert not bar_pinches()
+
+
+def test_a_round_grip_approached_along_its_axis_is_also_offered_turned():
+    kin = KinematicModel("revolute", np.array([0.0, 0.0, 1.0]), np.zeros(3), 1.5)
+    outward = np.array([0.0, 0.0, 1.0])
+    knob = box_surface((-0.02, -0.02, 0.1), (0.02, 0.02, 0.1), step=0.004)
+    pinch = _grasp_pose(-outward, np.array([1.0, 0.0, 0.0]), np.array([0.0, 0.0, 0.09]))
+    turned = _turned_about_approach([(pinch, knob)], outward, kin)
+    assert len(turned) == TURNED_CLOSINGS - 1
+    closings = [g[:3, 1] for g, _ in turned]
+    angles = sorted(np.degrees(np.arctan2(c[1], c[0])) % 180 for c in closings)
+    np.testing.assert_allclose(angles, [30, 60, 90, 120, 150], atol=1e-6)
+    for g, _ in turned:  # same position and approach
+        np.testing.assert_allclose(g[:3, 3], pinch[:3, 3])
+        np.testing.assert_allclose(g[:3, 2], pinch[:3, 2], atol=1e-9)
+    lever = box_surface((0.0, -0.01, 0.1), (0.1, 0.01, 0.1), step=0.004)  # elongated: its closing is not free
+    assert _turned_about_approach([(pinch, lever)], outward, kin) == []
+    side = np.array([1.0, 0.0, 0.0])  # not along the axis
+    assert _turned_about_approach([(pinch, knob)], side, kin) == []
+    level_axis = KinematicModel("revolute", side, np.zeros(3), 1.5)  # a bucket handle's hub, from the side
+    assert _turned_about_approach([(pinch, knob)], side, level_axis) == []
+
+
+def test_a_hook_is_also_offered_with_a_level_hand():
+    # A faucet's side lever (along +y from a vertical axis), hooked from the front (-x) with the
+    # fingers closed: the first hook's hand lies across the opening direction; a level one is added.
+    lever = box_surface((-0.01, 0.0, 0.08), (0.01, 0.12, 0.1), step=0.004)
+    kin = KinematicModel("revolute", np.array([0.3, 0.0, 1.0]) / np.linalg.norm([0.3, 0.0, 1.0]), np.zeros(3), 1.5)
+    hooks = _hooks(lever, np.array([-1.0, 0.0, 0.0]), kin, lever)
+    assert len(hooks) == 2
+    first, level = hooks[0][0], hooks[1][0]
+    assert abs(first[:3, 1][2]) > 0.1 and abs(level[:3, 1][2]) < 1e-9  # tilted, then level closing
+    np.testing.assert_allclose(level[:3, 3], first[:3, 3])
+    np.testing.assert_allclose(level[:3, 2], first[:3, 2], atol=1e-9)
 
 
 def test_rotation_travel_is_the_turn_about_the_axis():

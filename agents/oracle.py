@@ -423,7 +423,8 @@ def _turned_about_approach(pinches: list[tuple[np.ndarray, np.ndarray]], outward
                            kin: KinematicModel) -> list[tuple[np.ndarray, np.ndarray]]:
     """The turned copies of `pinches` ((grasp (4, 4), grip points) pairs) of a round grip approached from
     above along a vertical revolute axis (see `TURNED_CLOSINGS`); none otherwise."""
-    if kin.joint_type != "revolute" or abs(outward @ kin.axis) < AXIAL_APPROACH_COS or outward[2] < AXIAL_APPROACH_COS:
+    from_above_along_axis = abs(outward @ kin.axis) >= AXIAL_APPROACH_COS and outward[2] >= AXIAL_APPROACH_COS
+    if kin.joint_type != "revolute" or not from_above_along_axis:
         return []
     out = []
     for grasp, grip in pinches:

@@ -11,7 +11,7 @@ from tensordict import TensorDict
 
 from agents.rl.cloud_bank import CLOUD_ID, CloudBank
 from agents.rl.config import TrainConfig
-from agents.rl.encoders import CloudPairEncoder, ObservationEncoder, is_cloud_shape, unique_rows
+from agents.rl.encoders import CloudPairEncoder, ObservationEncoder, fingerprint_weights, is_cloud_shape, row_keys, unique_rows
 from agents.rl.multitask import UniformMultiTaskEnv
 
 
@@ -29,9 +29,20 @@ def test_cloud_shape_detection():
 
 def test_unique_rows_groups_exactly():
     x = torch.tensor([[1.0, 2.0], [3.0, 4.0], [1.0, 2.0], [3.0, 4.0], [5.0, 6.0]])
-    unique, inverse = unique_rows(x, torch.randn(2, dtype=torch.float64))
+    unique, inverse = unique_rows(x, fingerprint_weights(2, torch.Generator().manual_seed(0)))
     assert unique.shape == (3, 2)
     torch.testing.assert_close(unique[inverse], x)
+
+
+def test_equal_rows_get_equal_keys_wherever_they_sit_in_the_batch():
+    # The same cloud row at every position of a batch whose rows are not all equal (a float matmul
+    # may sum rows in different orders by their position; integer keys are exact).
+    g = torch.Generator().manual_seed(0)
+    row = torch.randn(1, 6144, generator=g)
+    x = torch.cat([row, torch.randn(5, 6144, generator=g), row, row, torch.randn(3, 6144, generator=g), row])
+    keys = row_keys(x, fingerprint_weights(6144, g))
+    assert len({int(keys[i]) for i in (0, 6, 7, 11)}) == 1
+    assert len(set(keys.tolist())) == 9  # 8 other distinct rows and the repeated one
 
 
 def test_cloud_encoder_dedup_matches_per_row_encoding_and_gradients():

@@ -14,7 +14,7 @@ from collections.abc import Callable, Sequence
 import torch
 from tensordict import TensorDictBase
 
-from agents.rl.encoders import unique_rows
+from agents.rl.encoders import fingerprint_weights, unique_rows
 
 CLOUD_ID = "cloud_id"
 
@@ -47,7 +47,7 @@ class CloudBank:
         if self.clouds is None:
             self.clouds = example.new_zeros((self.capacity, *example.shape[1:]))
             gen = torch.Generator().manual_seed(self._seed)
-            self._fingerprint = torch.randn(example[0].numel(), generator=gen, dtype=torch.float64)
+            self._fingerprint = fingerprint_weights(example[0].numel(), gen)
 
     def _free_slots(self, referenced: torch.Tensor, count: int) -> list[int]:
         """`count` slots not referenced by the buffer, garbage-collecting and growing as needed."""

@@ -38,16 +38,37 @@ def _is_vmapped(x: torch.Tensor) -> bool:
     return torch._C._functorch.is_batchedtensor(x)
 
 
+FINGERPRINT_MAX = 2 ** 16
+"""Fingerprint weights lie in [0, this): a float32 row's bit patterns (|b| < 2^31) times them, summed
+over up to 2^15 values, stay below 2^63, so the integer key never overflows."""
+
+
+def fingerprint_weights(size: int, generator: torch.Generator) -> torch.Tensor:
+    """(size,) int64 random weights for `row_keys` (rows of at most 2^15 values)."""
+    if size > 2 ** 15:
+        raise ValueError(f"rows of {size} values could overflow the int64 key; at most {2 ** 15}")
+    return torch.randint(0, FINGERPRINT_MAX, (size,), generator=generator, dtype=torch.int64)
+
+
+def row_keys(x: torch.Tensor, fingerprint: torch.Tensor) -> torch.Tensor:
+    """(B,) int64 keys of the rows of x (B, D) float32: the rows' bit patterns projected on the integer
+    weights `fingerprint` (D,). Integer sums are exact in any order, so equal rows always get equal
+    keys. (A float64 projection did not: on an AVX-512 machine the matmul summed identical rows in
+    different orders by their place in the batch, and one episode's clouds fell into two groups.)"""
+    bits = x.detach().to(torch.float32).contiguous().view(torch.int32).to(torch.int64)
+    return (bits * fingerprint).sum(-1)
+
+
 def unique_rows(x: torch.Tensor, fingerprint: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor] | None:
     """Distinct rows of `x` and the index of each row's representative.
 
-    x: (B, D); fingerprint: (D,) float64 random weights. Rows are grouped by a random projection
-    (one matmul and a 1-D `unique`, much cheaper than sorting rows), then the grouping is verified
-    exactly. Returns (unique (U, D), inverse (B,)) with `unique[inverse] == x`, or None in the
-    (astronomically unlikely) case of a fingerprint collision: then the caller encodes every row.
+    x: (B, D) float; fingerprint: (D,) int64 weights (`fingerprint_weights`). Rows are grouped by an
+    exact integer projection of their bits (`row_keys`: one pass and a 1-D `unique`, much cheaper than
+    sorting rows), then the grouping is verified exactly. Returns (unique (U, D), inverse (B,)) with
+    `unique[inverse] == x`, or None in the (astronomically unlikely) case of a fingerprint collision:
+    then the caller encodes every row.
     """
-    keys = x.detach().to(torch.float64) @ fingerprint
-    _, inverse = torch.unique(keys, return_inverse=True)
+    _, inverse = torch.unique(row_keys(x, fingerprint), return_inverse=True)
     # First row of every group: scatter_reduce keeps the smallest row index per group.
     rows = torch.arange(x.shape[0], device=x.device)
     first = torch.full((int(inverse.max()) + 1,), x.shape[0], device=x.device, dtype=rows.dtype)
@@ -85,11 +106,10 @@ class CloudPairEncoder(nn.Module):
         gen = torch.Generator().manual_seed(seed)
         keep = min(cloud_points, num_points)
         self.register_buffer("subset", torch.randperm(num_points, generator=gen)[:keep], persistent=True)
-        self.register_buffer("fingerprint", torch.randn(2 * keep * 3, generator=gen, dtype=torch.float64),
-                             persistent=False)
+        self.register_buffer("fingerprint", fingerprint_weights(2 * keep * 3, gen), persistent=False)
         self.pointnet = PointNet(point_hidden)
         self.out_features = 2 * self.pointnet.out_features
-        self._cache: OrderedDict[float, torch.Tensor] = OrderedDict()
+        self._cache: OrderedDict[int, torch.Tensor] = OrderedDict()
         self._cache_stamp: tuple = ()
 
     def _encode(self, pairs: torch.Tensor) -> torch.Tensor:
@@ -122,7 +142,7 @@ class CloudPairEncoder(nn.Module):
         if stamp != self._cache_stamp:
             self._cache.clear()
             self._cache_stamp = stamp
-        keys = (unique.to(torch.float64) @ self.fingerprint).tolist()
+        keys = row_keys(unique, self.fingerprint).tolist()
         missing = [i for i, k in enumerate(keys) if k not in self._cache]
         if missing:
             fresh = self._encode(unique_pairs[missing])

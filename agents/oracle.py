@@ -497,8 +497,9 @@ def _hooks(region: np.ndarray, outward: np.ndarray, kin: KinematicModel,
     # The same hook with the hand level (its wide side horizontal), unless it is already: a tilted
     # hand beside a faucet's low lever would reach under the floor, a level one does not.
     level = np.cross(-outward, [0.0, 0.0, 1.0])
-    if np.linalg.norm(level) > 0.5 and abs(level @ closing) / np.linalg.norm(level) <= LEVEL_COS:
-        hooks.append((_grasp_pose(-outward, level / np.linalg.norm(level), grasp[:3, 3]), top))
+    level_norm = np.linalg.norm(level)
+    if level_norm > 0.5 and abs(level @ closing) / level_norm <= LEVEL_COS:
+        hooks.append((_grasp_pose(-outward, level / level_norm, grasp[:3, 3]), top))
     return hooks
 
 

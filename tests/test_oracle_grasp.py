@@ -119,8 +119,9 @@ def test_pieces_splits_separate_blobs():
 
 def test_a_handle_beside_a_rim_is_found_on_a_sparse_cloud(monkeypatch):
     # A camera cloud of a door facing -x, sampled 1.2 cm apart: a bar handle 2 cm proud near the free
-    # edge and, 20 cm above it, a strip along that edge just as proud. Both are the face's top: too wide to pinch as one, so the
-    # top is split into pieces, which on this sampling connect only within its spacing.
+    # edge and, 20 cm above it, a strip along that edge just as proud. Both are the face's top: too
+    # wide to pinch as one, so the top is split into pieces, which on this sampling connect only
+    # within its spacing.
     step = 0.012
     face = box_surface((-0.02, 0.0, 0.5), (0.0, 0.5, 1.5), step=step)
     face = face[face[:, 0] < -0.019]

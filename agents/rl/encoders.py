@@ -38,15 +38,15 @@ def _is_vmapped(x: torch.Tensor) -> bool:
     return torch._C._functorch.is_batchedtensor(x)
 
 
-FINGERPRINT_MAX = 2 ** 16
-"""Fingerprint weights lie in [0, this): a float32 row's bit patterns (|b| < 2^31) times them, summed
-over up to 2^15 values, stay below 2^63, so the integer key never overflows."""
+FINGERPRINT_MAX, FINGERPRINT_MAX_VALUES = 2 ** 16, 2 ** 15
+"""Fingerprint weights lie in [0, FINGERPRINT_MAX): a float32 row's bit patterns (|b| < 2^31) times
+them, summed over up to FINGERPRINT_MAX_VALUES values, stay below 2^63: the key never overflows."""
 
 
 def fingerprint_weights(size: int, generator: torch.Generator) -> torch.Tensor:
-    """(size,) int64 random weights for `row_keys` (rows of at most 2^15 values)."""
-    if size > 2 ** 15:
-        raise ValueError(f"rows of {size} values could overflow the int64 key; at most {2 ** 15}")
+    """(size,) int64 random weights for `row_keys` (rows of at most FINGERPRINT_MAX_VALUES values)."""
+    if size > FINGERPRINT_MAX_VALUES:
+        raise ValueError(f"rows of {size} values could overflow the int64 key; at most {FINGERPRINT_MAX_VALUES}")
     return torch.randint(0, FINGERPRINT_MAX, (size,), generator=generator, dtype=torch.int64)
 
 

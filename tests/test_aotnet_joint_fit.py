@@ -237,6 +237,15 @@ def test_trimmed_chamfer_gradient_matches_finite_differences():
     assert a.grad.abs().sum() > 0
 
 
+def test_trimmed_chamfer_is_the_trimmed_mean_of_exact_nearest_distances():
+    g = torch.Generator().manual_seed(2)
+    a = torch.randn(3, 50, 3, generator=g, dtype=torch.float64)
+    b = torch.randn(70, 3, generator=g, dtype=torch.float64)
+    d = ((a[:, :, None] - b[None, None]) ** 2).sum(-1).sqrt().min(-1).values  # (3, 50) brute force
+    expected = d.sort(-1).values[:, :35].mean(-1)  # the best 70% of 50 points
+    torch.testing.assert_close(trimmed_chamfer(a, b, 0.3), expected)
+
+
 def _toy_starts():
     """Three starts (H = 3) on a 2-D landscape with several minima, and the per-start loss (H,)."""
     starts = torch.tensor([[0.0, 0.0], [2.0, 1.0], [-3.0, -1.0]])

@@ -35,6 +35,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, replace
 
 import torch
+from scipy.spatial import cKDTree
 from torch import Tensor
 
 from agents.aotnet.data import axis_angle_matrix
@@ -100,10 +101,11 @@ class JointFit:
 def trimmed_chamfer(a: Tensor, b: Tensor, trim: float) -> Tensor:
     """Mean distance from the points of a (H, N, 3) to their nearest of b (M, 3), ignoring the worst
     `trim` fraction: (H,). Nearest neighbours are found without autograd (the same subgradient as a
-    min over all pairs at O(N) backward cost)."""
+    min over all pairs at O(N) backward cost), by a k-d tree: exact, where float32 `cdist`'s
+    matrix-product form is not, and 2-3x faster than the (H, N, M) distances on these sizes."""
     with torch.no_grad():
-        # min(dim) rather than argmin: the same index, half the time on the CPU (measured).
-        nearest = torch.cdist(a, b[None].expand(a.shape[0], -1, -1)).min(-1).indices
+        query = a.detach().reshape(-1, 3).double().numpy()
+        nearest = torch.as_tensor(cKDTree(b.detach().double().numpy()).query(query)[1]).reshape(a.shape[:-1])
     d = (a - b[nearest]).pow(2).sum(-1).add(1e-12).sqrt()  # +eps: no NaN gradient at distance 0
     keep = max(1, int(round((1 - trim) * d.shape[-1])))
     return d.topk(keep, dim=-1, largest=False).values.mean(-1)

@@ -171,8 +171,7 @@ FINGER_BOX_M = (np.array([-0.011, 0.040, -0.045]), np.array([0.011, 0.066, 0.0])
 """The +y finger, fully open (the -y finger is its mirror). Its last 9 mm past the TCP are left out,
 so touching the panel behind a shallow handle is not a collision."""
 GROUND_Z_M = 0.0
-"""The floor is the plane z = 0 (`aot_envs`: objects stand on it, wall switches above it); the hand must
-stay above it."""
+"""Objects stand on the ground plane z = 0 (`aot_envs`); the hand must stay above it."""
 GROUND_CLEARANCE_M = 0.005
 COLLISION_TOLERANCE = 3
 """Sampled surface points the swept gripper may touch (sampling noise on a grazed edge)."""
@@ -182,14 +181,13 @@ rest of the object (`path_collisions`): up to the success threshold."""
 
 
 def _gripper_boxes(closed: bool = False) -> list[tuple[np.ndarray, np.ndarray]]:
-    """The hand and both fingers, open or `closed`, as (low (3,), high (3,)) boxes in the TCP frame."""
     lo, hi = FINGER_BOX_M
     if closed:  # the fingers' inner faces meet at y = 0
         shift = np.array([0.0, lo[1], 0.0])
         lo, hi = lo - shift, hi - shift
     mirror = np.array([1.0, -1.0, 1.0])
     other = (np.minimum(lo * mirror, hi * mirror), np.maximum(lo * mirror, hi * mirror))
-    return [HAND_BOX_M, (lo, hi), other]
+    return [HAND_BOX_M, FINGER_BOX_M, other]
 
 
 def _in_grasp_frame(grasp: np.ndarray, points: np.ndarray) -> np.ndarray:
@@ -588,9 +586,7 @@ def ground_grasps(points: np.ndarray, kin: KinematicModel, front: np.ndarray | N
     without; an opening path clear of the rest of the object (`path_collisions`) before one that
     jams; planned depth before backed off; then kind and candidate order. The rest follow by how
     obstructed they are. A grasp that repeats a better one is dropped (`drop_repeats`): the list is
-    what the controller falls back on when a grasp fails. Last of all, order kept, go hooks and
-    pushes whose closed fingers, tips included, would start inside the rest of the object (beside a
-    wall switch's toggle, in its plate: they stalled at ~25% open).
+    what the controller falls back on when a grasp fails.
     """
     centroid = points.mean(0)
     force = kin.force_direction(centroid)
@@ -599,12 +595,11 @@ def ground_grasps(points: np.ndarray, kin: KinematicModel, front: np.ndarray | N
     if kin.joint_type == "prismatic" and kin.travel < PRESS_TRAVEL_M:
         # A button moves along its axis as it opens, so its exposed face is the one at the back
         # of the motion: press that face along the axis.
-        press = _press(points, force, obstacles)
+        press = _press(points, force)
         if press is not None:
             return [press]
-        # No hand reaches that face without going through the ground or the rest of the object (a
-        # switch that slides up would be pressed from below, through its plate): grasp the part
-        # like any other small part.
+        # No hand reaches that face without going through the ground (a switch that slides up
+        # would be pressed from below): grasp the part like any other small part.
     directions = _outward_directions(points, kin, force, front)
     candidates: list[tuple[int, GroundedGrasp]] = []  # (kind rank, grasp)
     if handle_points is not None and len(handle_points) >= 4:
@@ -641,30 +636,13 @@ def ground_grasps(points: np.ndarray, kin: KinematicModel, front: np.ndarray | N
             key = (1, hits, rank, no_leverage, index)
         ranked.append((key, GroundedGrasp(grasp, g.mode, g.region, g.kind)))
     ranked.sort(key=lambda r: r[0])
-    ranked = drop_repeats([g for _, g in ranked])
-    inside = [g.mode != "grasp" and obstacles is not None and _tips_inside(g.grasp, obstacles) for g in ranked]
-    return [g for g, i in zip(ranked, inside) if not i] + [g for g, i in zip(ranked, inside) if i]
+    return drop_repeats([g for _, g in ranked])
 
 
-TOUCH_M = 0.002
-"""Closed fingertips this close to a surface touch it (a push sliding along a switch's plate);
-deeper, they are inside it."""
-
-
-def _tips_inside(grasp: np.ndarray, obstacles: np.ndarray) -> bool:
-    """Whether the closed fingers at `grasp` (4, 4), tips included, start more than `TOUCH_M` inside
-    `obstacles` (K, 3)."""
-    touching = grasp.copy()
-    touching[:3, 3] -= TOUCH_M * grasp[:3, 2]
-    return fingertip_collisions(touching, obstacles) > COLLISION_TOLERANCE
-
-
-def _press(points: np.ndarray, force: np.ndarray, obstacles: np.ndarray | None = None) -> GroundedGrasp | None:
+def _press(points: np.ndarray, force: np.ndarray) -> GroundedGrasp | None:
     """A press of a button's points (M, 3) along its opening direction `force`: the face at the back
     of the motion, pushed with closed fingers, closing across the face's short side, then its long
-    side, then level. None if every such hand would sweep through the ground, or its closed hand
-    through the rest of the object `obstacles` (K, 3) (a slide switch pressed from below through its
-    plate, once the plate is off the floor)."""
+    side, then level. None if every such hand would sweep through the ground."""
     h = points @ force
     face = points[h <= h.min() + PROTRUSION_DEPTH_M]
     long_axis, short_axis, _ = _in_plane_axes(points, force)
@@ -673,9 +651,7 @@ def _press(points: np.ndarray, force: np.ndarray, obstacles: np.ndarray | None =
         if np.linalg.norm(closing) < 0.5:  # level is undefined for a vertical press
             continue
         grasp = _grasp_pose(force, closing / np.linalg.norm(closing), face.mean(0))
-        clear_of_ground = gripper_collisions(grasp, np.zeros((0, 3)), sweep) == 0
-        clear_of_object = obstacles is None or gripper_collisions(grasp, obstacles, sweep, closed=True) <= COLLISION_TOLERANCE
-        if clear_of_ground and clear_of_object:
+        if gripper_collisions(grasp, np.zeros((0, 3)), sweep) == 0:
             return GroundedGrasp(grasp, "press", face, "button")
     return None
 

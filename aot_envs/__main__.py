@@ -11,7 +11,7 @@ from collections import Counter
 from pathlib import Path
 
 from aot_envs import EPISODE_STEPS
-from aot_envs.tasks import ALL_TASKS, CATEGORY_SIZE_M, DEFAULT_SIZE_M, OPEN_ANY_PART, mount_height
+from aot_envs.tasks import ALL_TASKS, CATEGORY_SIZE_M, DEFAULT_SIZE_M, OPEN_ANY_PART
 
 DOCS_PATH = Path(__file__).resolve().parents[1] / "docs" / "tasks.md"
 
@@ -36,13 +36,11 @@ def format_list(counts: Counter, source: str, split: str) -> str:
 
 def render_docs() -> str:
     """docs/tasks.md, generated from the task table."""
-    rows = ["| id | category | joint kinds | part semantics | size (m) | mounted at (m) | description |",
-            "|---|---|---|---|---|---|---|"]
+    rows = ["| id | category | joint kinds | part semantics | size (m) | description |", "|---|---|---|---|---|---|"]
     for t in ALL_TASKS:
         size = CATEGORY_SIZE_M.get(t.category, DEFAULT_SIZE_M) if t.category else "category's"
-        mount = mount_height(t.category) if t.category else "category's"
         rows.append(f"| `{t.env_id}` | {t.category or 'any'} | {', '.join(t.joint_kinds)} | "
-                    f"{', '.join(t.semantics) or 'any'} | {size} | {mount} | {t.description} |")
+                    f"{', '.join(t.semantics) or 'any'} | {size} | {t.description} |")
     return "\n".join([
         "# Tasks",
         "",
@@ -51,9 +49,7 @@ def render_docs() -> str:
         "Every task is the one class `aot_envs.env.AOTEnv`: a flying Panda gripper (`floating_panda_gripper`,",
         "`pd_ee_delta_pose`) must move the target joint of an articulated object from 0% to at least 80% of its",
         f"range, with the gripper in contact with the part (a controlled opening), within {EPISODE_STEPS} steps.",
-        "The goal is given as the object's point clouds at 0% and 100%, rendered at reset. Objects have their",
-        "category's real-world size (largest side) and stand on the floor, except those mounted above it",
-        "(`aot_envs.tasks.mount_height`: wall switches).",
+        "The goal is given as the object's point clouds at 0% and 100%, rendered at reset.",
         "",
         "    import gymnasium as gym, aot_envs",
         "    env = gym.make(\"AOT/OpenDoor-v0\", obs_mode=\"raw\", asset_source=\"procedural\", split=\"test\")",

@@ -127,9 +127,8 @@ class AOTEnv(BaseEnv):
     A flying Franka Panda gripper (`floating_panda_gripper`, `pd_ee_delta_pose`) must open one
     movable part of an articulated object (a door, drawer, lid, handle, switch ...) from 0% of its
     joint range to at least 80%. The agent is told the goal by two point clouds of the object rendered
-    at reset: the initial state (0%) and the final state (100%). The object stands on the ground (a
-    wall switch at a wall's height, `aot_envs.tasks.mount_height`) at its category's real-world size;
-    the other joints are held at 0%. Episodes last `EPISODE_STEPS`.
+    at reset: the initial state (0%) and the final state (100%). The object stands on the ground at
+    its category's real-world size; the other joints are held at 0%. Episodes last `EPISODE_STEPS`.
 
     **Randomizations:**
     - the (object, joint) instance is drawn from the task's split with the reset seed, unless
@@ -256,7 +255,7 @@ class AOTEnv(BaseEnv):
         self._loaded_key = self.instance.key
 
     def _after_reconfigure(self, options: dict):
-        # The loader places the object (on the floor, or at its mount height); keep that pose for every episode.
+        # The loader stands the object on the ground; keep that pose for every episode.
         self._object_pose = self.object.pose.raw_pose.clone()
         self._object_ids = np.array([link._objs[0].entity.per_scene_id for link in self.object.links])
         self.target_joint = self.loaded.joint

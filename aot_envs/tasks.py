@@ -44,14 +44,6 @@ CATEGORY_SIZE_M: dict[str, float] = {
 # Any category outside the table (Laptop, Dishwasher, ...) is normalized to this size.
 DEFAULT_SIZE_M = 0.6
 
-# Height of the object's lowest point above the floor, for categories mounted off the floor in the
-# real world; every other category stands on it. A wall switch sits at about a wall switch's height:
-# on the floor, a rocker or toggle a few cm above it leaves no room for the 21 cm hand to close from
-# below or to push up from under it. No wall is modelled; the object's root is fixed in the world.
-CATEGORY_MOUNT_HEIGHT_M: dict[str, float] = {
-    "Switch": 1.0,
-}
-
 
 @dataclass(frozen=True)
 class TaskSpec:
@@ -142,8 +134,3 @@ def task_for(category: str, joint_kind: str, semantic: str | None) -> TaskSpec |
 def category_size(category: str) -> float:
     """Real-world largest extent of a category, in metres."""
     return CATEGORY_SIZE_M.get(category, DEFAULT_SIZE_M)
-
-
-def mount_height(category: str) -> float:
-    """Height (m) of a category's objects above the floor: 0 unless `CATEGORY_MOUNT_HEIGHT_M` says."""
-    return CATEGORY_MOUNT_HEIGHT_M.get(category, 0.0)

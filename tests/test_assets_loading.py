@@ -189,23 +189,6 @@ def test_urdf_inertia_and_dynamics_are_kept(scene):
         loading.unload_articulation(scene, obj)
 
 
-def test_objects_stand_on_the_floor_and_wall_switches_at_their_mount_height(scene):
-    from aot_envs.assets.sources import list_instances
-    from aot_envs.tasks import mount_height
-
-    assert mount_height("Switch") >= 0.8 and mount_height("StorageFurniture") == 0.0
-    for task in ("ToggleSwitch", "OpenCabinetDrawer"):
-        inst = list_instances(source="procedural", split="test", task=task)[0]
-        obj = loading.load_articulation(scene, inst, name=f"placed-{task}")
-        try:
-            lo, hi = obj.bounds
-            p = obj.articulation.pose.p[0].numpy()
-            assert lo[2] + p[2] == pytest.approx(mount_height(inst.category), abs=1e-5), task
-            np.testing.assert_allclose((lo + hi)[:2] / 2 + p[:2], 0.0, atol=1e-5)
-        finally:
-            loading.unload_articulation(scene, obj)
-
-
 # ------------------------------------------------------------------------------------- toy data
 
 

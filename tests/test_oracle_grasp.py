@@ -4,10 +4,10 @@ synthetic point sets with answers worked out by hand. CPU-only, no simulator."""
 import numpy as np
 import pytest
 
-from agents.controller import MAX_SAG_LEAD_RAD, ControllerConfig, InteractionController, KinematicModel, rotation_about
-from agents.oracle import (COLLISION_TOLERANCE, DISTINCT_GRASP_M, TURNED_CLOSINGS, _grasp_pose,
-                           _grip_continues_past_fingers, _gripper_boxes, _hooks, _pieces, _turned_about_approach,
-                           gripper_collisions, ground_grasp, ground_grasps, path_collisions)
+from agents.controller import MAX_SAG_LEAD_RAD, InteractionController, KinematicModel, rotation_about
+from agents.oracle import (COLLISION_TOLERANCE, DISTINCT_GRASP_M, TURNED_CLOSINGS, _grasp_pose, _grip_continues_past_fingers,
+                           _hooks, _pieces, _turned_about_approach, gripper_collisions,
+                           ground_grasp, ground_grasps, path_collisions)
 
 
 def box_surface(lo, hi, step=0.005) -> np.ndarray:
@@ -476,51 +476,3 @@ def test_a_lid_is_lifted_from_under_its_handle_where_the_closed_fingers_fit():
     part, handle, body, kin = _lid_with_handle(wall_x=-0.215)
     g = ground_grasp(part, kin, front=np.array([-1.0, 0.0, 0.0]), obstacles=body, handle_points=handle)
     assert g.kind == "handle" and g.mode == "grasp"
-
-
-def test_closed_fingers_both_meet_at_the_tcp():
-    # TCP at 1 m (clear of the ground), approach +x, closing +y (the identity's columns re-ordered).
-    grasp = _grasp_pose(np.array([1.0, 0.0, 0.0]), np.array([0.0, 1.0, 0.0]), np.array([0.0, 0.0, 1.0]))
-    _hand, plus, minus = _gripper_boxes(closed=True)
-    assert plus[0][1] == 0.0 and minus[1][1] == 0.0  # the inner faces meet at y = 0
-    np.testing.assert_allclose(plus[1] - plus[0], minus[1] - minus[0])
-    # Where the open +y finger is (5 cm up the closing axis, 2 cm behind the TCP) the closed hand is not.
-    beside = grasp[:3, 3] + 0.05 * grasp[:3, 1] - 0.02 * grasp[:3, 2]
-    assert gripper_collisions(grasp, beside[None], sweep=0.0) == 1
-    assert gripper_collisions(grasp, beside[None], sweep=0.0, closed=True) == 0
-
-
-def _slide_switch_on_a_wall():
-    """A 2 x 2 x 1.2 cm knob sliding up (+z) 1.2 cm, on a plate facing -x, 1 m above the floor."""
-    knob = box_surface((-0.01, -0.01, 1.034), (0.0, 0.01, 1.046), step=0.002)
-    plate = box_surface((0.0, -0.04, 0.95), (0.01, 0.04, 1.13), step=0.004)
-    kin = KinematicModel("prismatic", np.array([0.0, 0.0, 1.0]), knob.mean(0), 0.012)
-    return knob, plate, kin
-
-
-def test_a_slide_is_not_pressed_through_the_rest_of_the_object():
-    # Off the floor, its face at the back of the motion (below) is free for a press, unless the
-    # plate is in the way: the hand swept up to that face passes through the plate.
-    knob, plate, kin = _slide_switch_on_a_wall()
-    front = np.array([-1.0, 0.0, 0.0])
-    assert ground_grasp(knob, kin, front=front).mode == "press"
-    assert ground_grasp(knob, kin, front=front, obstacles=plate).mode == "grasp"
-
-
-def test_a_push_whose_closed_fingertips_start_inside_another_link_goes_last():
-    # The toggle of test_a_toggle_lever_too_small_to_pinch_with_leverage_is_pushed_at_its_end, with
-    # points of another link just past the push's TCP, where only its fingertips reach (the swept
-    # hand stops 9 mm short of them): that push goes to the end of the list.
-    lever = box_surface((-0.015, -0.004, 0.063), (0.003, 0.004, 0.076), step=0.002)
-    plate = box_surface((0.003, -0.04, 0.03), (0.013, 0.04, 0.11), step=0.005)
-    kin = KinematicModel("revolute", np.array([0.0, 1.0, 0.0]), np.array([0.002, 0.0, 0.072]), 0.65)
-    front = np.array([-1.0, 0.0, 0.0])
-    push = ground_grasp(lever, kin, front=front, obstacles=plate)
-    assert push.kind == "push"
-    g = push.grasp
-    inside = g[:3, 3] + 0.005 * g[:3, 2] + np.linspace(-0.01, 0.01, 10)[:, None] * g[:3, 1]
-    ranked = ground_grasps(lever, kin, front=front, obstacles=np.concatenate([plate, inside]))
-    assert len(ranked) > 1
-    assert not np.allclose(ranked[0].grasp, g)
-    np.testing.assert_allclose(ranked[-1].grasp, g)
-

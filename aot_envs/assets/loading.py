@@ -37,8 +37,7 @@ then makes the object something a gripper can actually move:
   parser assert. Such an object is loaded, with a warning, from a repaired copy in a writable cache
   (`AOT_CACHE_DIR`, default `~/.cache/aot_suite/`; OBJ files copied, `.mtl` files rewritten without
   texture maps, the bad `<inertial>` elements dropped so that the mass rule above applies).
-- **Placement.** By default the bottom of the object's rest-pose bounding box is at its category's
-  mount height (`aot_envs.tasks.mount_height`: z = 0, standing on the floor, except wall switches),
+- **Placement.** By default the object stands with the bottom of its rest-pose bounding box on z = 0,
   centred on the z axis.
 
 Joint values are in SAPIEN units: radians, or metres after `instance.scale` (so a prismatic range
@@ -61,7 +60,6 @@ import torch
 
 from aot_envs.assets.instance import Instance
 from aot_envs.assets.partnet_mobility import PRISMATIC, read_urdf_cached
-from aot_envs.tasks import mount_height
 
 OBJECT_COLLISION_BIT = 29
 """Bit of collision group 2 shared by every loaded object's links (and whatever should ignore them)."""
@@ -292,8 +290,7 @@ def load_articulation(
         instance: what to load (from `aot_envs.assets.list_instances`).
         fix_root: fix the object's root link in the world (as cabinets are).
         name: articulation name; defaults to the instance key.
-        initial_pose: root pose; defaults to the bottom at the category's mount height, z = 0 for
-            most (see `LoadedObject.bounds`).
+        initial_pose: root pose; defaults to standing on z = 0 (see `LoadedObject.bounds`).
         freeze_other_joints: make every joint but the target one fixed at its rest value.
         physics: masses, joint friction and damping (module docstring).
         cache: writable folder for repaired copies (default `cache_dir()`).
@@ -330,7 +327,7 @@ def load_articulation(
         raise ValueError(f"{instance.urdf} has no joint {instance.joint!r}; re-index the dataset")
     if initial_pose is None:
         center = (lo + hi) / 2
-        initial_pose = sapien.Pose(p=[-center[0], -center[1], mount_height(instance.category) - lo[2]])
+        initial_pose = sapien.Pose(p=[-center[0], -center[1], -lo[2]])
     builder.initial_pose = initial_pose
     articulation = builder.build(name=loader.name)
 

@@ -102,7 +102,8 @@ def trimmed_chamfer(a: Tensor, b: Tensor, trim: float) -> Tensor:
     """Mean distance from the points of a (H, N, 3) to their nearest of b (M, 3), ignoring the worst
     `trim` fraction: (H,). Nearest neighbours are found without autograd (the same subgradient as a
     min over all pairs at O(N) backward cost), by a k-d tree: exact, where float32 `cdist`'s
-    matrix-product form is not, and 2-3x faster than the (H, N, M) distances on these sizes."""
+    matrix-product form is not, and about 2x faster than the (H, N, M) distances (H = 8 and 49,
+    N = M = 384)."""
     with torch.no_grad():
         query = a.detach().reshape(-1, 3).double().numpy()
         nearest = torch.as_tensor(cKDTree(b.detach().double().numpy()).query(query)[1]).reshape(a.shape[:-1])

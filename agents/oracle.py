@@ -187,7 +187,7 @@ def _gripper_boxes(closed: bool = False) -> list[tuple[np.ndarray, np.ndarray]]:
         lo, hi = lo - shift, hi - shift
     mirror = np.array([1.0, -1.0, 1.0])
     other = (np.minimum(lo * mirror, hi * mirror), np.maximum(lo * mirror, hi * mirror))
-    return [HAND_BOX_M, FINGER_BOX_M, other]
+    return [HAND_BOX_M, (lo, hi), other]
 
 
 def _in_grasp_frame(grasp: np.ndarray, points: np.ndarray) -> np.ndarray:

@@ -52,6 +52,19 @@ def test_gripper_collisions_counts_swept_points_and_the_ground():
     assert gripper_collisions(low, points, sweep=0.1) == len(points) + 1
 
 
+def test_closed_fingers_are_mirror_images_that_meet_at_the_tcp():
+    # A point 1 cm to either side of the TCP, along the closing axis, lies inside a closed finger
+    # and outside the open ones; one 5 cm out (where the open fingers are) is free once they close.
+    grasp = np.eye(4)
+    grasp[2, 3] = 0.5  # approach down +z, well above the ground
+    for side in (1.0, -1.0):
+        near, far = np.array([[0.0, side * 0.01, 0.49]]), np.array([[0.0, side * 0.05, 0.49]])
+        assert gripper_collisions(grasp, near, sweep=0.0, closed=True) == 1
+        assert gripper_collisions(grasp, near, sweep=0.0) == 0
+        assert gripper_collisions(grasp, far, sweep=0.0, closed=True) == 0
+        assert gripper_collisions(grasp, far, sweep=0.0) == 1
+
+
 def test_door_bar_is_pinched_across_from_the_front():
     panel, bar, feet, kin = door_with_bar()
     part = np.concatenate([panel, bar, feet])

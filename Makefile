@@ -33,7 +33,7 @@ train-rl: setup
 # Speed and memory (minutes): results/bench/{aot_render,env_speed,rl_speed}.json, and procedural
 # generation time (printed).
 SPEED_BENCHES = bench/aot_render.py bench/env_speed.py bench/rl_speed.py bench/procedural_generation.py
-# Accuracy and solvability measurements (about an hour in all): results/oracle_solvability.json,
+# Accuracy and solvability measurements (under an hour in all): results/oracle_solvability.json,
 # results/aotnet_eval.json (its synthetic section), results/bench/{untouched_drift,rl_learning_sanity}.json.
 MEASUREMENTS = bench/oracle_solvability.py bench/aotnet_eval.py bench/untouched_drift.py bench/rl_learning_sanity.py
 

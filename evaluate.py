@@ -13,9 +13,6 @@ updates the README's table and results/README.md), `<name>_table.md` and
 from __future__ import annotations
 
 import json
-import os
-import shlex
-import subprocess
 import sys
 import time
 from dataclasses import asdict, dataclass
@@ -26,6 +23,7 @@ import tyro
 
 from agents import evaluation as ev
 from agents import report
+from agents.provenance import run_record
 
 ROOT = Path(__file__).resolve().parent
 
@@ -60,14 +58,6 @@ class EvalConfig:
     """An earlier result JSON (e.g. results/eval.json): replace its rows of `--policies` by this run's
     (same tasks, episodes, split and seed, checked) and re-render it, instead of writing a new file.
     For re-measuring one policy without rerunning the whole table."""
-
-
-def _git_commit() -> str:
-    try:
-        return subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True, text=True,
-                              check=True).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
 
 
 def main(cfg: EvalConfig) -> dict:
@@ -117,13 +107,7 @@ def main(cfg: EvalConfig) -> dict:
     config = {k: (str(v) if isinstance(v, Path) else v) for k, v in asdict(cfg).items()}
     result = {
         "config": config,
-        "meta": {
-            "command": "python " + " ".join(shlex.quote(a) for a in sys.argv),
-            "wall_s": round(wall, 1),
-            "cpu_count": os.cpu_count(),
-            "git_commit": _git_commit(),
-            "date": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-        },
+        "meta": run_record(wall),
         "not_available": not_available,
         "training": {p.name: b for p in runnable if (b := p.training_budget()) is not None},
         "episodes": rows,

@@ -15,7 +15,6 @@ import json
 import math
 import os
 import statistics
-import subprocess
 import sys
 import time
 import traceback
@@ -37,6 +36,7 @@ from agents.aotnet.metrics import angle_deg, geometric_metrics, kinematic_metric
 from agents.aotnet.model import build  # noqa: E402
 from agents.aotnet.perceive import PERCEPTION_THREADS, WEIGHTS_DIR, load_default_model, perceive  # noqa: E402
 from agents.aotnet.refine import refine, refine_joint  # noqa: E402
+from agents.provenance import git_commit  # noqa: E402
 
 Section = Literal["speed", "synthetic", "env"]
 
@@ -82,14 +82,6 @@ class EvalConfig:
     """Asset split."""
     grasp_tolerance_m: float = 0.02
     """A grasp is on the moving part when its centre is within this distance of the part's surface."""
-
-
-def _git_commit() -> str | None:
-    try:
-        return subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, check=True,
-                              cwd=ROOT).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return None
 
 
 # ------------------------------------------------------------------------------------------------
@@ -410,7 +402,7 @@ def main(cfg: EvalConfig) -> dict:
         key = section if section != "env" else f"env_{cfg.asset_source}" + ("_refined" if cfg.env_refine_steps else "")
         result[key] = runners[section](cfg) | {
             "wall_s": round(time.perf_counter() - t0, 1)}
-    result["meta"] = {"git_commit": _git_commit(), "torch_threads": torch.get_num_threads(),
+    result["meta"] = {"git_commit": git_commit(), "torch_threads": torch.get_num_threads(),
                       "templates": aot.geometric_names(), "config": json.loads(json.dumps(asdict(cfg), default=str))}
     cfg.out.parent.mkdir(parents=True, exist_ok=True)
     tmp = cfg.out.with_name(cfg.out.name + ".tmp")

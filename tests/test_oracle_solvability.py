@@ -66,7 +66,7 @@ def test_oracle_opens_dev_objects(dev_env, key):
 FIXED_BY_A_RULE = {
     "proc_WashingMachine_100009:joint_0": "handle",  # a pinch backed off beats a hook (the hook lost the handle)
     "proc_Switch_100012:joint_0": "push",  # a toggle no pinch can turn with leverage is pushed at its end
-    "proc_Bucket_100013:joint_0": "handle",  # a pinch whose swing clears the rim beats one that jams on it
+    "proc_Bucket_100021:joint_0": "hook",  # closed fingers checked closed on both sides: a hook at the handle's end is free
     "proc_Switch_100006:joint_0": "push",  # a push with leverage beats a hub pinch without
 }
 

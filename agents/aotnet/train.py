@@ -22,7 +22,6 @@ import json
 import math
 import os
 import shutil
-import subprocess
 import sys
 import time
 from dataclasses import asdict, dataclass, field
@@ -40,6 +39,7 @@ from agents.aotnet.encoder import EncoderConfig, Preset
 from agents.aotnet.losses import geometric_loss, kinematic_loss
 from agents.aotnet.metrics import geometric_metrics, kinematic_metrics
 from agents.aotnet.model import build, checkpoint_payload, half_precision
+from agents.provenance import git_commit
 
 
 @dataclass
@@ -98,14 +98,6 @@ def _atomic_write_text(text: str, path: Path) -> None:
     tmp = path.with_name(path.name + ".tmp")
     tmp.write_text(text)
     os.replace(tmp, path)
-
-
-def _git_commit() -> str | None:
-    try:
-        return subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, check=True,
-                              cwd=Path(__file__).resolve().parent).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return None
 
 
 def learning_rate(cfg: TrainConfig, step: int) -> float:
@@ -264,7 +256,7 @@ def _write_weights(net: nn.Module, cfg: TrainConfig, state: dict) -> None:
     meta = {"net": cfg.net, "encoder": cfg.encoder, "seed": cfg.seed, "steps": state["step"],
             "batch_size": cfg.batch_size, "wall_s": round(state["wall_s"], 1),
             "command": " ".join(["python -m agents.aotnet.train", *sys.argv[1:]]),
-            "git_commit": _git_commit(), "templates": net.names,
+            "git_commit": git_commit(), "templates": net.names,
             "final_held_out": state["epochs"][-1].get("held_out") if state["epochs"] else None,
             "config": _jsonable(asdict(cfg))}
     payload["meta"] = meta

@@ -20,6 +20,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import tyro
+from tqdm import tqdm
 
 from aot_envs import make_any_part_env
 from agents.oracle import run_episode
@@ -74,9 +75,10 @@ def run_source(source: str, args: Args) -> dict:
     episodes = []
     # Spawned, not forked: SAPIEN and torch do not survive a fork safely.
     with mp.get_context("spawn").Pool(args.workers) if args.workers > 1 else nullcontext() as pool:
-        for r in pool.imap(_episode, jobs) if pool else map(_episode, jobs):
+        results = pool.imap(_episode, jobs) if pool else map(_episode, jobs)
+        for r in tqdm(results, total=len(jobs), desc=f"oracle on {source}", unit="ep"):
             episodes.append(r)
-            print(source, r, flush=True)
+            tqdm.write(f"{source} {r}")
     for worker_env in _ENVS.values():
         worker_env.close()
     _ENVS.clear()

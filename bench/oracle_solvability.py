@@ -65,7 +65,10 @@ def _episode(job: tuple) -> dict:
 def run_source(source: str, args: Args) -> dict:
     env = make_any_part_env(source, args.dataset_dir)
     instances = env.unwrapped.sim_env.instances
-    env.close()
+    if args.workers > 1:
+        env.close()  # the workers make their own
+    else:
+        _ENVS[source, args.dataset_dir] = env  # the episodes run in this process, in this env
     per_task = defaultdict(list)
     for inst in instances:
         per_task[inst.task].append(inst)
@@ -96,7 +99,8 @@ def main(args: Args) -> dict:
     if args.workers < 1:
         raise ValueError(f"--workers must be at least 1, got {args.workers}")
     t0 = time.perf_counter()
-    result = dict(config={k: str(v) if isinstance(v, Path) else v for k, v in asdict(args).items()}, meta={})
+    config = {k: str(v) if isinstance(v, Path) else v for k, v in asdict(args).items()}
+    result = dict(config=config, meta={})  # meta is filled in at the end (its wall time); listed first
     for source in args.sources:
         try:
             result[source] = run_source(source, args)

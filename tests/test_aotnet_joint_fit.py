@@ -108,6 +108,55 @@ def test_with_the_camera_position_revealed_and_hidden_static_surfaces_are_not_th
     assert (seeing.changed_final | seeing.final_mask).equal(seeing.changed_final)
 
 
+def _knob(rng, centre):
+    """A 6 cm cube's front and three sides, standing 3 cm proud of the wall at x = 0, sampled as
+    densely as the wall (a handle in the env's clouds is as sparse as the door around it)."""
+    x, y, z = np.eye(3)
+    o = centre - 0.03
+    return np.concatenate([_plane(rng, o, 0.06 * y, 0.06 * z, 60), _plane(rng, o, 0.03 * x, 0.06 * z, 30),
+                           _plane(rng, o + 0.06 * y, 0.03 * x, 0.06 * z, 30),
+                           _plane(rng, o + 0.06 * z, 0.03 * x, 0.06 * y, 30)])
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_a_part_that_stood_in_the_other_views_free_space_moved_though_a_surface_lies_near(seed):
+    # The wall behind the knob lies within the changed test's radius (3 local spacings) of the knob's
+    # front, so no knob point "changed"; but each was seen where the other view saw free space in
+    # front of the wall, which a static point cannot be.
+    y, z = np.eye(3)[1:]
+    rng = np.random.default_rng(seed)
+    wall = _plane(rng, np.array([0.0, -0.3, 0.0]), 0.6 * y, 0.6 * z, 6000)
+    c0, l0 = _render([wall, _knob(rng, np.array([0.0, -0.1, 0.3]))], rng)
+    c1, l1 = _render([wall, _knob(rng, np.array([0.0, 0.15, 0.3]))], rng)
+    knob0, knob1 = torch.as_tensor(l0 == 1), torch.as_tensor(l1 == 1)
+    seg = segment_moving(c0, c1, torch.as_tensor(EYE, dtype=torch.float32))
+    assert (seg.changed_initial & knob0).sum() < 0.25 * knob0.sum()
+    assert (seg.changed_final & knob1).sum() < 0.25 * knob1.sum()
+    for mask, truth in ((seg.initial_mask, knob0), (seg.final_mask, knob1)):
+        assert (mask & truth).sum() > 0.6 * truth.sum()
+        assert _precision(mask, truth) == 1.0  # and not one wall point
+
+
+def test_the_initial_part_is_recovered_where_its_moved_back_points_land_not_around_them():
+    # A plate on a grid of 1 cm spacing: the part (x < 0.1) slid 0.5 m along y and hid its initial
+    # placement from segmentation. Moving its final points back lands them on the part's own
+    # initial points; the static grid beside it, 1 to 3 spacings off, is not taken in (landing
+    # within the changed test's radius of 3 spacings took that rim, where grasps then landed).
+    from agents.aotnet.perceive import recover_initial_part
+
+    g = torch.stack(torch.meshgrid(torch.arange(30) * 0.01, torch.arange(20) * 0.01, indexing="ij"), -1).reshape(-1, 2)
+    initial = torch.cat([g, torch.zeros(len(g), 1)], 1)
+    part = initial[:, 0] < 0.095
+    final = torch.cat([initial[part] + torch.tensor([0.0, 0.5, 0.0]), initial[~part]])
+    mask1 = torch.zeros(len(final), dtype=torch.bool)
+    mask1[: int(part.sum())] = True
+    fit = JointFit("prismatic", torch.tensor([0.0, 1.0, 0.0]), None, 0.502, 0.0, True)  # 2 mm off
+    nothing = torch.zeros(len(initial), dtype=torch.bool)
+    spacing = torch.full((len(initial),), 0.01)
+    recovered = recover_initial_part(initial, final, nothing, mask1, nothing, fit, spacing, radius=0.03)
+    assert recovered.equal(part)
+
+
 def _line_distance(p, origin, axis):
     d = p - origin
     return float(np.linalg.norm(d - (d @ axis) * axis))
@@ -286,7 +335,7 @@ def test_descend_starts_leaves_a_parameter_the_loss_ignores():
 def test_segmentation_neighbours_and_visibility_match_brute_force():
     # The k-d tree searches give the exact distance-matrix answers (float64 distances, unlike
     # float32 `cdist`, whose matrix-product form is ~1e-3 m off at these distances).
-    from agents.aotnet.segment import _cross_nearest, _self_knn, view_coordinates, visibility
+    from agents.aotnet.segment import _cross_nearest, _self_knn, surface_gap, view_coordinates
 
     g = torch.Generator().manual_seed(0)
     a, b = torch.rand(600, 3, generator=g), torch.rand(500, 3, generator=g) + 0.1
@@ -298,7 +347,7 @@ def test_segmentation_neighbours_and_visibility_match_brute_force():
     torch.testing.assert_close(ab, exact(a, b).min(1).values, atol=1e-6, rtol=0)
     torch.testing.assert_close(ba, exact(a, b).min(0).values, atol=1e-6, rtol=0)
 
-    eye, tolerance = torch.tensor([0.5, -2.0, 0.5]), torch.full((600,), 0.02)
+    eye = torch.tensor([0.5, -2.0, 0.5])
     forward = torch.cat([a, b]).mean(0) - eye
     forward = forward / forward.norm()
     ray_a, depth_a = view_coordinates(a, eye, forward)
@@ -306,8 +355,6 @@ def test_segmentation_neighbours_and_visibility_match_brute_force():
     spacing = exact(ray_b, ray_b).topk(5, largest=False).values[:, -1].median()
     near = exact(ray_a, ray_b) < 2.0 * spacing
     surface = torch.where(near, depth_b[None], torch.tensor(float("inf"))).min(-1).values
-    expected = torch.zeros(600, dtype=torch.int64)
-    expected[depth_a < surface - tolerance] = 1
-    expected[depth_a > surface + tolerance] = -1
-    got = visibility(a, b, eye, tolerance)
-    assert (got == expected).all() and set(got.tolist()) == {-1, 0, 1}
+    got = surface_gap(a, b, eye)
+    torch.testing.assert_close(got, surface - depth_a, atol=1e-5, rtol=0)
+    assert (got > 0.02).any() and (got < -0.02).any() and torch.isinf(got).any()  # all three cases occur

@@ -275,7 +275,7 @@ class ViewDepth:
     def build(cls, surface: Tensor, eye: Tensor, k: int = 4, ray_factor: float = 2.0) -> "ViewDepth":
         """From the view's points surface (S, 3) and camera position eye (3,). Rays match within
         `ray_factor` times the median ray spacing to the k-th neighbour; the depth tolerance is the
-        points' k-th neighbour spacing (as in `segment.visibility`). Repeated points count once (a
+        points' k-th neighbour spacing (as in `segment.surface_gap`). Repeated points count once (a
         render with fewer pixels than the cloud's size is resampled with repeats, and a point
         repeated k times is its own k-th neighbour: spacing 0, and a grid of 1e-6 cells)."""
         from scipy.ndimage import distance_transform_edt

@@ -232,21 +232,25 @@ def _fitted(net: KinematicAOT, part0: Tensor, part1: Tensor, initial: Tensor, st
 
 
 def recover_initial_part(initial: Tensor, final: Tensor, mask0: Tensor, mask1: Tensor, changed0: Tensor,
-                         fit: JointFit, tolerance: float) -> Tensor:
+                         fit: JointFit, spacing: Tensor, radius: float) -> Tensor:
     """(N,) bool: the part's initial points, completed with the fitted joint.
 
     Visibility reasoning leaves out the part's initial points that its own final placement hides
     (a drawer's front, a door handle the opened door covers). Added back: initial points that the
-    part's final points (mask1), moved back by the joint, land on; and changed initial points that
-    the joint moves onto the final cloud. tolerance: m.
+    part's final points (mask1), moved back by the joint, land on (within the initial point's local
+    spacing (N,) m, `Segmentation.spacing_initial`); and changed initial points that the joint moves
+    onto the final cloud (within the changed test's radius, m: these are changed points already, so
+    the static rim around the part is not among them). Landing within the radius (3 spacings) took
+    in that rim, where grasps then landed (procedural env section: grasp on the part 0.906 -> 0.953,
+    the part's IoU 0.80 -> 0.86; landing `onto` within the spacing too: 0.941 and 0.85).
     """
     back = fit.move(final[mask1], -fit.amount)
-    landed = torch.cdist(initial, back).min(-1).values < tolerance
+    landed = torch.cdist(initial, back).min(-1).values < spacing
     hidden = changed0 & ~mask0
     if hidden.any():
         moved = fit.move(initial[hidden])
         onto = torch.zeros_like(hidden)
-        onto[hidden] = torch.cdist(moved, final).min(-1).values < tolerance
+        onto[hidden] = torch.cdist(moved, final).min(-1).values < radius
         landed = landed | onto
     return mask0 | landed
 
@@ -270,7 +274,7 @@ def _perceive(initial: Tensor, final: Tensor, model: AOTNetModels | None, eye: T
     kin, costs = net_kin, {}
     if fit_steps > 0:
         kin, costs, fit = _fitted(net_kin, part0, part1, initial, fit_steps, eye)
-        mask0 = recover_initial_part(initial, final, mask0, mask1, seg.changed_initial, fit, seg.radius)
+        mask0 = recover_initial_part(initial, final, mask0, mask1, seg.changed_initial, fit, seg.spacing_initial, seg.radius)
         part0 = initial[mask0]
     if kin.confidence < MIN_TYPE_CONFIDENCE:
         reasons.append(f"joint type {kin.template} has confidence {kin.confidence:.2f} < {MIN_TYPE_CONFIDENCE}")

@@ -8,11 +8,13 @@ and camera distance.
 An isolated point whose neighbours mostly disagree with it is relabelled (a majority vote over its
 k nearest neighbours) to remove salt-and-pepper errors from noise.
 
-With the camera position (`eye`), two kinds of "changed" points that are not the part are dropped
-(`visibility`): an initial point that the final view cannot see because something now stands in front
-of it (a static surface the opened door hides), and a final point that lay behind the initial view's
-surface (the cabinet interior the door revealed). A point that moved is in the other view's free
-space: in front of its surface along the camera ray, or where it sees nothing.
+With the camera position (`eye`), each point is placed against the surface the other view shows
+along the same camera ray (`surface_gap`). Two kinds of "changed" points that are not the part are
+dropped: an initial point that the final view cannot see because something now stands in front of
+it (a static surface the opened door hides), and a final point that lay behind the initial view's
+surface (the cabinet interior the door revealed). And a point in the other view's free space (in
+front of its surface by more than the local spacing) moved, even where the changed test missed it
+because another surface lies within its radius: a static point would be seen again where it was.
 One exception remains ambiguous and stays excluded: a part that moves towards the camera hides its
 own initial placement (a drawer's front), so the joint fit matches the part's final points against
 the whole initial cloud (`joint_fit`).
@@ -40,6 +42,8 @@ class Segmentation:
     final view hides); equals `initial_mask` without a camera position."""
     changed_final: Tensor
     """(M,) bool: the same for the final points (the part, plus revealed surfaces)."""
+    spacing_initial: Tensor
+    """(N,) m: each initial point's local spacing (`local_spacing`), the scale of "the same place"."""
 
     @property
     def num_moving(self) -> int:
@@ -88,14 +92,13 @@ def view_coordinates(points: Tensor, eye: Tensor, forward: Tensor) -> tuple[Tens
     return torch.stack([rel @ right, rel @ up], -1) / depth[:, None].clamp_min(1e-6), depth
 
 
-def visibility(points: Tensor, other: Tensor, eye: Tensor, tolerance: Tensor, k: int = 4,
-               ray_factor: float = 2.0) -> Tensor:
-    """Where each of points (N, 3) lies relative to the surface that cloud other (M, 3) shows along
-    the same camera ray from eye (3,): (N,) int, +1 in front of it (or other sees nothing there),
-    -1 behind it (hidden in other's view), 0 on it (within tolerance (N,) m).
+def surface_gap(points: Tensor, other: Tensor, eye: Tensor, k: int = 4, ray_factor: float = 2.0) -> Tensor:
+    """How far each of points (N, 3) lies in front of the surface that cloud other (M, 3) shows along
+    the same camera ray from eye (3,): (N,) m, negative behind it, +inf where other sees nothing there.
 
-    Rays are matched within `ray_factor` times the median angular spacing of other's points (their
-    k-th nearest ray), so the test adapts to the cloud's resolution.
+    The surface along a ray is the nearest depth of other's points within `ray_factor` times the
+    median angular spacing of other's points (their k-th nearest ray), so the test adapts to the
+    cloud's resolution, and near a depth edge the nearer surface counts.
     """
     forward = torch.cat([points, other]).mean(0) - eye
     forward = forward / forward.norm().clamp_min(1e-9)
@@ -105,15 +108,11 @@ def visibility(points: Tensor, other: Tensor, eye: Tensor, tolerance: Tensor, k:
     tree_o = cKDTree(rays_o)  # k-d trees: exact, and ~7x faster than (N, M) distance matrices
     kth = tree_o.query(rays_o, k=min(k + 1, len(other)))[0].reshape(len(other), -1)[:, -1]
     spacing = float(torch.as_tensor(kth).median())
-    # The nearest surface of other along each ray: the least depth of other's rays within the radius.
     pairs = cKDTree(ray_p.double().numpy()).sparse_distance_matrix(tree_o, ray_factor * spacing, output_type="ndarray")
     i, j = (torch.as_tensor(pairs[c].astype("int64")) for c in ("i", "j"))
     surface = torch.full((len(points),), float("inf"), dtype=depth_o.dtype)
     surface.scatter_reduce_(0, i, depth_o[j], reduce="amin")
-    out = torch.zeros(len(points), dtype=torch.int64)
-    out[depth_p < surface - tolerance] = 1
-    out[depth_p > surface + tolerance] = -1
-    return out
+    return surface - depth_p
 
 
 def segment_moving(initial: Tensor, final: Tensor, eye: Tensor | None = None, radius_factor: float = 3.0,
@@ -122,8 +121,9 @@ def segment_moving(initial: Tensor, final: Tensor, eye: Tensor | None = None, ra
 
     A point is "changed" when its nearest neighbour in the other cloud is farther than `radius_factor`
     times its own local spacing (`local_spacing`). Without eye, changed points are the part; with the
-    camera position eye (3,), only changed points in the other view's free space are (`visibility`,
-    with the same distance as the depth tolerance). The masks are smoothed by a majority vote over
+    camera position eye (3,), the part is the changed points not hidden behind the other view's surface
+    (by more than the same distance), plus every point in front of it by more than the local spacing
+    (`surface_gap`). The masks are smoothed by a majority vote over
     each point's `vote_k` nearest neighbours. A cloud with repeated points is segmented on its
     distinct points (a repeat would be its own neighbour, at spacing 0).
     """
@@ -139,7 +139,7 @@ def segment_moving(initial: Tensor, final: Tensor, eye: Tensor | None = None, ra
         raise ValueError("segment_moving needs at least 2 distinct points in each cloud")
     seg = _segment_distinct(distinct0, distinct1, eye, radius_factor, vote_k)
     return Segmentation(seg.initial_mask[inverse0], seg.final_mask[inverse1], seg.radius,
-                        seg.changed_initial[inverse0], seg.changed_final[inverse1])
+                        seg.changed_initial[inverse0], seg.changed_final[inverse1], seg.spacing_initial[inverse0])
 
 
 def _segment_distinct(initial: Tensor, final: Tensor, eye: Tensor | None, radius_factor: float,
@@ -152,9 +152,14 @@ def _segment_distinct(initial: Tensor, final: Tensor, eye: Tensor | None, radius
     raw0, raw1 = near01 > tol0, near10 > tol1
     changed0, changed1 = _vote(raw0, i0[:, :vote_k]), _vote(raw1, i1[:, :vote_k])
     if eye is None:
-        return Segmentation(changed0, changed1, float(tol0.median()), changed0, changed1)
+        return Segmentation(changed0, changed1, float(tol0.median()), changed0, changed1, tol0 / radius_factor)
     eye = torch.as_tensor(eye, dtype=initial.dtype)
-    moved0 = raw0 & (visibility(initial, final, eye, tol0) >= 0)
-    moved1 = raw1 & (visibility(final, initial, eye, tol1) >= 0)
+    gap0, gap1 = surface_gap(initial, final, eye), surface_gap(final, initial, eye)
+    # Moved: changed and not hidden by the other view; or seen in what the other view saw as free
+    # space (in front of its surface by more than the local spacing), however near another surface:
+    # a static point would be seen again where it was. (The changed test alone misses a handle
+    # 3 cm proud of a door: once the door swings away, the body behind lies within its radius.)
+    moved0 = (raw0 & (gap0 >= -tol0)) | (torch.isfinite(gap0) & (gap0 > tol0 / radius_factor))
+    moved1 = (raw1 & (gap1 >= -tol1)) | (torch.isfinite(gap1) & (gap1 > tol1 / radius_factor))
     return Segmentation(_vote(moved0, i0[:, :vote_k]), _vote(moved1, i1[:, :vote_k]), float(tol0.median()),
-                        changed0, changed1)
+                        changed0, changed1, tol0 / radius_factor)

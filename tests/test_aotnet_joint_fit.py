@@ -332,7 +332,7 @@ def test_descend_starts_leaves_a_parameter_the_loss_ignores():
     assert (moved - starts).abs().min() > 0
 
 
-def test_segmentation_neighbours_and_visibility_match_brute_force():
+def test_segmentation_neighbours_and_surface_gap_match_brute_force():
     # The k-d tree searches give the exact distance-matrix answers (float64 distances, unlike
     # float32 `cdist`, whose matrix-product form is ~1e-3 m off at these distances).
     from agents.aotnet.segment import _cross_nearest, _self_knn, surface_gap, view_coordinates

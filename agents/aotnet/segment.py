@@ -148,18 +148,19 @@ def _segment_distinct(initial: Tensor, final: Tensor, eye: Tensor | None, radius
     k = max(vote_k, 5)
     (d0, i0), (d1, i1) = _self_knn(initial, k), _self_knn(final, k)
     near01, near10 = _cross_nearest(initial, final)
-    tol0, tol1 = radius_factor * local_spacing(d0), radius_factor * local_spacing(d1)
+    spacing0, spacing1 = local_spacing(d0), local_spacing(d1)
+    tol0, tol1 = radius_factor * spacing0, radius_factor * spacing1
     raw0, raw1 = near01 > tol0, near10 > tol1
     changed0, changed1 = _vote(raw0, i0[:, :vote_k]), _vote(raw1, i1[:, :vote_k])
     if eye is None:
-        return Segmentation(changed0, changed1, float(tol0.median()), changed0, changed1, tol0 / radius_factor)
+        return Segmentation(changed0, changed1, float(tol0.median()), changed0, changed1, spacing0)
     eye = torch.as_tensor(eye, dtype=initial.dtype)
     gap0, gap1 = surface_gap(initial, final, eye), surface_gap(final, initial, eye)
     # Moved: changed and not hidden by the other view; or seen in what the other view saw as free
     # space (in front of its surface by more than the local spacing), however near another surface:
     # a static point would be seen again where it was. (The changed test alone misses a handle
     # 3 cm proud of a door: once the door swings away, the body behind lies within its radius.)
-    moved0 = (raw0 & (gap0 >= -tol0)) | (torch.isfinite(gap0) & (gap0 > tol0 / radius_factor))
-    moved1 = (raw1 & (gap1 >= -tol1)) | (torch.isfinite(gap1) & (gap1 > tol1 / radius_factor))
+    moved0 = (raw0 & (gap0 >= -tol0)) | (torch.isfinite(gap0) & (gap0 > spacing0))
+    moved1 = (raw1 & (gap1 >= -tol1)) | (torch.isfinite(gap1) & (gap1 > spacing1))
     return Segmentation(_vote(moved0, i0[:, :vote_k]), _vote(moved1, i1[:, :vote_k]), float(tol0.median()),
-                        changed0, changed1, tol0 / radius_factor)
+                        changed0, changed1, spacing0)

@@ -35,6 +35,9 @@ PRESS_TRAVEL_M = 0.015
 """Prismatic parts that travel less than this are pressed, not pulled."""
 PROTRUSION_DEPTH_M = 0.012
 """Points within this of the part's most protruding point (along the opening direction) form the protrusion."""
+PROTRUSION_MIN_DEPTH_M = 0.006
+"""A top too wide to pinch, in one piece, is searched again in half the band, down to this (twice
+the env clouds' depth noise, whose std is about 3 mm)."""
 HANDLE_MAX_FRACTION = 0.6
 """A protrusion narrower than this fraction of the part (in its wider in-plane extent) is a handle."""
 MIN_GRIP_POINTS = 2
@@ -340,17 +343,19 @@ def _grip_continues_past_fingers(support: np.ndarray, center: np.ndarray, outwar
 
 
 def _pinches(region: np.ndarray, outward: np.ndarray, kin: KinematicModel,
-             support: np.ndarray | None = None) -> list[tuple[np.ndarray, np.ndarray]]:
+             support: np.ndarray | None = None, band: float = PROTRUSION_DEPTH_M) -> list[tuple[np.ndarray, np.ndarray]]:
     """Pinch grasps (4, 4) of what `region` shows along `outward`, each with the points it closes on:
     approached against `outward`, closing across the top's short side (then its long side, then
     level with the ground) where the top is narrower than `MAX_PINCH_WIDTH_M` that way. Centred
     between the fingers; along the grip at its middle, then `GRIP_END_MARGIN_M` short of either end
     (a middle that is obstructed), or for a lever (a grip across a revolute axis) its far end first.
     The TCP goes half the grip's thickness (`_grip_top_and_thickness`, in `support` (S, 3), by
-    default the region) under its top, within [`MIN_FINGER_DEPTH_M`, `FINGER_DEPTH_M`]."""
+    default the region) under its top, within [`MIN_FINGER_DEPTH_M`, `FINGER_DEPTH_M`]. The top is
+    what lies within `band` m of the highest point; one too wide to pinch, and in one piece, is
+    searched again in half the band, down to `PROTRUSION_MIN_DEPTH_M`."""
     under = region if support is None else support  # what the fingers close on and around
     h = region @ outward
-    top = region[h >= h.max() - PROTRUSION_DEPTH_M]
+    top = region[h >= h.max() - band]
     if len(top) == 1:
         proud = _proud(under, top[0], outward)
         return _knob_pinches(top[0], proud, outward, kin) if proud >= KNOB_MIN_PROUD_M else []
@@ -362,6 +367,10 @@ def _pinches(region: np.ndarray, outward: np.ndarray, kin: KinematicModel,
         pieces = _pieces(top, piece_gap(under))
         if len(pieces) > 1:
             return [p for piece in pieces for p in _pinches(piece, outward, kin, under)]
+        # One piece (a bar beside a face that stands nearly as proud, on a washing-machine door):
+        # what stands out most is in a shallower band.
+        if band / 2 >= PROTRUSION_MIN_DEPTH_M:
+            return _pinches(top, outward, kin, under, band / 2)
         return []
     long_axis, short_axis, _ = _in_plane_axes(top, outward)
     # Sampled sparser than the finger pads are wide, along the grip's length (its points' median gap).

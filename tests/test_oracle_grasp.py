@@ -153,6 +153,28 @@ def test_a_handle_beside_a_rim_is_found_on_a_sparse_cloud(monkeypatch):
     assert not bar_pinches()
 
 
+def test_a_bar_beside_a_face_nearly_as_proud_is_pinched_from_a_shallower_top(monkeypatch):
+    # A door facing -x with a vertical bar 4 cm proud (on a gap) whose top end touches a ring 8 mm
+    # less proud (a washing-machine door's face around its handle). Within the 12 mm band the top is
+    # bar and ring in one piece, too wide to pinch; within half of it, the bar alone.
+    from agents.oracle import _pinches
+
+    step = 0.012
+    face = box_surface((-0.02, 0.0, 0.5), (0.0, 0.5, 1.5), step=step)
+    face = face[face[:, 0] < -0.019]
+    bar = box_surface((-0.06, 0.41, 0.85), (-0.04, 0.43, 1.10), step=step)
+    ring = box_surface((-0.052, 0.20, 1.10), (-0.02, 0.43, 1.13), step=step)
+    kin = KinematicModel("revolute", np.array([0.0, 0.0, 1.0]), np.array([0.0, 0.0, 1.0]), 1.5)
+    part, outward = np.concatenate([face, bar, ring]), np.array([-1.0, 0.0, 0.0])
+    pinches = [g for g, _ in _pinches(part, outward, kin)]
+    assert pinches
+    for g in pinches:  # on the bar, approached from the front, fingers 6 mm under its front
+        assert abs(g[1, 3] - 0.42) < 0.01 and 0.85 <= g[2, 3] <= 1.10 and g[:3, 2] @ -outward > 0.99
+        assert g[0, 3] == pytest.approx(-0.054, abs=1e-6)
+    monkeypatch.setattr("agents.oracle.PROTRUSION_MIN_DEPTH_M", 1.0)  # no shallower band
+    assert not _pinches(part, outward, kin)
+
+
 def test_a_round_grip_approached_along_its_axis_is_also_offered_turned():
     kin = KinematicModel("revolute", np.array([0.0, 0.0, 1.0]), np.zeros(3), 1.5)
     outward = np.array([0.0, 0.0, 1.0])

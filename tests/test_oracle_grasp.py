@@ -130,17 +130,26 @@ def test_pieces_splits_separate_blobs():
     assert sorted(len(p) for p in pieces) == sorted([len(a), len(b)])
 
 
+SPARSE_STEP = 0.012
+"""A camera cloud's sampling of a door, in m."""
+
+
+def sparse_door_face():
+    """The front face (x = -0.02) of a 0.5 x 1.0 m door facing -x, sampled as a camera sees it
+    (`SPARSE_STEP` apart), and its hinge about +z at y = 0."""
+    face = box_surface((-0.02, 0.0, 0.5), (0.0, 0.5, 1.5), step=SPARSE_STEP)
+    kin = KinematicModel("revolute", np.array([0.0, 0.0, 1.0]), np.array([0.0, 0.0, 1.0]), 1.5)
+    return face[face[:, 0] < -0.019], kin
+
+
 def test_a_handle_beside_a_rim_is_found_on_a_sparse_cloud(monkeypatch):
-    # A camera cloud of a door facing -x, sampled 1.2 cm apart: a bar handle 2 cm proud near the free
+    # A camera cloud of a door facing -x (`sparse_door_face`): a bar handle 2 cm proud near the free
     # edge and, 20 cm above it, a strip along that edge just as proud. Both are the face's top: too
     # wide to pinch as one, so the top is split into pieces, which on this sampling connect only
     # within its spacing.
-    step = 0.012
-    face = box_surface((-0.02, 0.0, 0.5), (0.0, 0.5, 1.5), step=step)
-    face = face[face[:, 0] < -0.019]
-    bar = box_surface((-0.04, 0.40, 0.90), (-0.02, 0.44, 1.10), step=step)
-    rim = box_surface((-0.04, 0.30, 1.30), (-0.02, 0.50, 1.32), step=step)
-    kin = KinematicModel("revolute", np.array([0.0, 0.0, 1.0]), np.array([0.0, 0.0, 1.0]), 1.5)
+    face, kin = sparse_door_face()
+    bar = box_surface((-0.04, 0.40, 0.90), (-0.02, 0.44, 1.10), step=SPARSE_STEP)
+    rim = box_surface((-0.04, 0.30, 1.30), (-0.02, 0.50, 1.32), step=SPARSE_STEP)
     part = np.concatenate([face, bar, rim])
 
     def bar_pinches():
@@ -159,12 +168,9 @@ def test_a_bar_beside_a_face_nearly_as_proud_is_pinched_from_a_shallower_top(mon
     # bar and ring in one piece, too wide to pinch; within half of it, the bar alone.
     from agents.oracle import _pinches
 
-    step = 0.012
-    face = box_surface((-0.02, 0.0, 0.5), (0.0, 0.5, 1.5), step=step)
-    face = face[face[:, 0] < -0.019]
-    bar = box_surface((-0.06, 0.41, 0.85), (-0.04, 0.43, 1.10), step=step)
-    ring = box_surface((-0.052, 0.20, 1.10), (-0.02, 0.43, 1.13), step=step)
-    kin = KinematicModel("revolute", np.array([0.0, 0.0, 1.0]), np.array([0.0, 0.0, 1.0]), 1.5)
+    face, kin = sparse_door_face()
+    bar = box_surface((-0.06, 0.41, 0.85), (-0.04, 0.43, 1.10), step=SPARSE_STEP)
+    ring = box_surface((-0.052, 0.20, 1.10), (-0.02, 0.43, 1.13), step=SPARSE_STEP)
     part, outward = np.concatenate([face, bar, ring]), np.array([-1.0, 0.0, 0.0])
     pinches = [g for g, _ in _pinches(part, outward, kin)]
     assert pinches

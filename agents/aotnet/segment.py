@@ -36,7 +36,8 @@ class Segmentation:
     final_mask: Tensor
     """(M,) bool: final-cloud points on the moving part."""
     radius: float
-    """The median distance threshold used over the initial cloud, in metres (for diagnostics)."""
+    """The median distance threshold used over the initial cloud, in metres (the changed test's
+    radius; `perceive.recover_initial_part` lands changed points within it)."""
     changed_initial: Tensor
     """(N,) bool: initial points with no close final neighbour (the part, plus static surfaces the
     final view hides); equals `initial_mask` without a camera position."""

@@ -70,8 +70,12 @@ BACKWARD_REVOLUTE_MARGIN = 0.75
 procedural train split's 12 backward fits (revolute/prismatic cost ratios: drawers 0.55-1.39, 5 of 8
 under 1.0; a window 0.60, a bucket handle 0.94): 0.75 gets 10 of 12 right, 1.0 got 7. Drawers and
 doors overlap near 0.55-0.77, so a ratio alone cannot settle every case."""
-FIT_POINTS = 384
+FIT_POINTS = 192
 """Points of each cloud used by the fit."""
+FIT_STEPS = 20
+"""Adam steps of the Chamfer fit. With FIT_POINTS, the fit's cost: on three dumped sets (68 train,
+85 test, 27 dev instances) 192 points and 20 steps gave the joint types and median axis and pivot
+errors of 384 and 40 within 2 instances per set at 0.40x the call (docs/aotnet.md)."""
 
 
 @dataclass
@@ -225,7 +229,7 @@ def _score(kind: str, vector: Tensor, pivot: Tensor, source: Tensor, target: Ten
 
 
 def fit_motion(kind: str, source: Tensor, target: Tensor, trim: float,
-               guess: tuple[Tensor, Tensor | None, float] | None = None, steps: int = 40, lr: float = 0.02
+               guess: tuple[Tensor, Tensor | None, float] | None = None, steps: int = FIT_STEPS, lr: float = 0.02
                ) -> tuple[Tensor, Tensor, Tensor, Tensor]:
     """Fit the starts of one template moving source (N, 3) onto target (M, 3), both in normalized
     coordinates (centred on the part, unit RMS radius), by `descend_starts` on each start's trimmed
@@ -248,6 +252,9 @@ HIDDEN_FIT_DISTANCES = (0.5, 1.0, 2.0, 3.0)
 """Start distances of `fit_hidden_translation`, in part radii, along each principal and world axis."""
 HIDDEN_FIT_STEPS = 150
 """Adam steps of `fit_hidden_translation` (60 left several drawers 10-25 degrees off; measured)."""
+HIDDEN_FIT_POINTS = 384
+"""The part's points in `fit_hidden_translation` (with FIT_POINTS' 192, a box pulled out of a wall
+came back 39 degrees off: `test_the_hidden_translation_puts_the_box_back_flush_with_the_wall`)."""
 HIDDEN_CONTACT = 0.2
 """Fraction of the part's points that must touch the surface that hid it (`ViewDepth.hidden_fit_cost`)."""
 HIDDEN_FIT_TARGET_POINTS = 1024
@@ -350,7 +357,7 @@ def fit_hidden_translation(part1: Tensor, cloud0: Tensor, eye: Tensor, guess: Te
     guess = None if guess is None else guess.float()
     centre = part1.mean(0)
     scale = rms_radius(part1[None], centre[None])[0].clamp_min(1e-3)
-    source = subsample(((part1 - centre) / scale)[None], FIT_POINTS)[0]
+    source = subsample(((part1 - centre) / scale)[None], HIDDEN_FIT_POINTS)[0]
     view = ViewDepth.build(subsample(((cloud0 - centre) / scale)[None], HIDDEN_FIT_TARGET_POINTS)[0],
                            (eye - centre) / scale)
     basis = torch.cat([principal_axes(source), torch.eye(3)])
@@ -373,7 +380,7 @@ def fit_hidden_translation(part1: Tensor, cloud0: Tensor, eye: Tensor, guess: Te
 
 
 def fit_template(kind: str, part0: Tensor, part1: Tensor, cloud0: Tensor,
-                 guess: tuple[Tensor, Tensor | None, float] | None = None, steps: int = 40,
+                 guess: tuple[Tensor, Tensor | None, float] | None = None, steps: int = FIT_STEPS,
                  points: int = FIT_POINTS) -> JointFit:
     """The joint of one template (`revolute` or `prismatic`) that moves the part from its initial to
     its final placement, world frame.
@@ -409,7 +416,7 @@ def fit_template(kind: str, part0: Tensor, part1: Tensor, cloud0: Tensor,
 
 
 def fit_joint(part0: Tensor, part1: Tensor, cloud0: Tensor,
-              guesses: dict[str, tuple[Tensor, Tensor | None, float]] | None = None, steps: int = 40,
+              guesses: dict[str, tuple[Tensor, Tensor | None, float]] | None = None, steps: int = FIT_STEPS,
               eye: Tensor | None = None) -> tuple[JointFit, dict[str, JointFit]]:
     """Both templates fitted (`fit_template`, guesses per template name) and the better one: (best,
     {kind: fit}). The lower cost wins; prismatic wins ties, and in the backward fit anything short of

@@ -29,7 +29,7 @@ from torch import Tensor
 from agents.aotnet.data import KINEMATIC_NAMES, PRISMATIC
 from agents.aotnet.encoder import subsample
 from agents.aotnet.model import GeometricNet, KinematicNet, load_network
-from agents.aotnet.joint_fit import JointFit, fit_joint
+from agents.aotnet.joint_fit import FIT_STEPS, JointFit, fit_joint
 from agents.aotnet.refine import refine
 from agents.aotnet.segment import segment_moving
 
@@ -174,7 +174,7 @@ def _threads(n: int | None):
 
 
 def perceive(initial: Tensor, final: Tensor, model: AOTNetModels | None = None, eye: Tensor | None = None,
-             refine_steps: int = 0, fit_steps: int = 40, threads: int | None = PERCEPTION_THREADS,
+             refine_steps: int = 0, fit_steps: int = FIT_STEPS, threads: int | None = PERCEPTION_THREADS,
              memo: bool = True) -> Perception:
     """AOT instances of the part that moves between `initial` (N, 3) and `final` (M, 3) (world frame).
 

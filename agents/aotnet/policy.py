@@ -23,6 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from agents.aotnet.joint_fit import FIT_STEPS
 from agents.aotnet.perceive import AOTNetModels, Perception, load_default_model, perceive
 from agents.controller import ACTION_DIM, InteractionController, KinematicModel
 from agents.oracle import GroundedGrasp, drop_repeats, ground_grasps
@@ -84,7 +85,7 @@ def choose_grasp(candidates: np.ndarray, fallback: GroundedGrasp, part: np.ndarr
 class AOTNetAgent:
     """The `aotnet` policy of the evaluator (the `Agent` protocol): `reset(obs, info)`, `act(obs, info)`."""
 
-    fit_steps: int = 40
+    fit_steps: int = FIT_STEPS
     """Adam steps of the joint fit (`joint_fit.fit_joint`)."""
     model: AOTNetModels | None = None
     """The networks; None: the shipped weights (`load_default_model`)."""

@@ -12,7 +12,8 @@ import numpy as np
 import pytest
 import torch
 
-from agents.aotnet.joint_fit import JointFit, ViewDepth, fit_hidden_translation, fit_joint, trimmed_chamfer
+from agents.aotnet.joint_fit import (VIEW_EVIDENCE, HiddenView, JointFit, ViewDepth, fit_hidden_translation,
+                                    fit_joint, hidden_rotation_cost, trimmed_chamfer)
 from agents.aotnet.segment import segment_moving
 
 EYE = np.array([-1.3, 0.5, 1.1])
@@ -259,12 +260,48 @@ def test_a_point_behind_the_camera_lies_off_the_seen_surface():
 
 def test_the_hidden_translation_puts_the_box_back_flush_with_the_wall():
     wall, box, eye = _wall_and_box()
-    direction, amount, _ = fit_hidden_translation(box, wall, eye)
+    direction, amount, _ = fit_hidden_translation(HiddenView.build(box, wall, eye))
     assert float(direction[0]) < -0.8  # out of the wall, towards the camera side
     moved_front_x = -0.3 - amount * float(direction[0])
     # Back flush, neither proud nor buried, within the depth tolerance: the spacing of the wall's
     # points (~3 cm here), which the fit spends to shorten the motion.
     assert moved_front_x == pytest.approx(0.0, abs=0.06)
+
+
+def _flap_turned_out(angle=math.radians(60), seed=0):
+    """The wall of `_wall_and_box` with a 0.4 x 0.3 m flap of it hinged at its bottom edge (z = 0.3,
+    along y) and turned out towards the camera by `angle`: (wall, flap's points, eye, true JointFit)."""
+    wall, _, eye = _wall_and_box(seed)
+    g = torch.Generator().manual_seed(seed + 1)
+    a, b = torch.rand(2, 600, 1, generator=g)
+    flap0 = torch.tensor([0.0, -0.2, 0.3]) + a * torch.tensor([0.0, 0.4, 0.0]) + b * torch.tensor([0.0, 0.0, 0.3])
+    truth = JointFit("revolute", torch.tensor([0.0, -1.0, 0.0]), torch.tensor([0.0, 0.0, 0.3]), angle, 0.0, True)
+    flap1 = truth.move(flap0)
+    assert float(flap1[:, 0].min()) < -0.2  # out of the wall, towards the camera (at x < 0)
+    return wall, flap1, eye, truth
+
+
+def test_a_turned_flap_hides_better_turned_back_than_slid_back():
+    # The evidence that lets a backward revolute fit stand (`VIEW_EVIDENCE`): no slide puts a tilted
+    # flap back flush with the wall it came from, and its own turn does.
+    wall, flap1, eye, truth = _flap_turned_out()
+    hidden = HiddenView.build(flap1, wall, eye)
+    _, _, slide_cost = fit_hidden_translation(hidden)
+    turn_cost = hidden_rotation_cost(hidden, truth)
+    assert slide_cost - turn_cost > VIEW_EVIDENCE * hidden.tolerance_m
+    assert turn_cost < 0.1 * slide_cost
+
+
+def test_a_slid_box_hides_as_well_slid_back_as_any_turn_can_beat_by_the_evidence_margin():
+    # The other side: the slide puts a pulled-out box back flush (cost ~0), so no revolute fit, however
+    # good its Chamfer, is let stand (drawers beat the Chamfer margin by turning 90 degrees inwards).
+    wall, box, eye = _wall_and_box()
+    hidden = HiddenView.build(box, wall, eye)
+    _, _, slide_cost = fit_hidden_translation(hidden)
+    assert slide_cost < VIEW_EVIDENCE * hidden.tolerance_m
+    # And a 90-degree turn into the wall about the box's back edge hides it no better than that.
+    turn = JointFit("revolute", torch.tensor([0.0, 0.0, -1.0]), torch.tensor([0.0, 0.2, 0.3]), math.pi / 2, 0.0, True)
+    assert slide_cost - hidden_rotation_cost(hidden, turn) <= VIEW_EVIDENCE * hidden.tolerance_m
 
 
 def test_joint_fit_moves_are_invertible_and_reject_an_empty_final_part():

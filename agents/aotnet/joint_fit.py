@@ -15,7 +15,10 @@ distances. The objective is a trimmed directed Chamfer distance (`trimmed_chamfe
   (measured on the table's drawers: 20-50 degree axis errors). With the camera position, the
   prismatic motion is then re-fitted to the view instead (`fit_hidden_translation`): the shortest
   translation back after which no part point lies in space the initial view saw as empty, and a
-  fifth of them touch the surface it saw (a drawer's front is flush with the cabinet's).
+  fifth of them touch the surface it saw (a drawer's front is flush with the cabinet's). A revolute
+  joint that wins the backward Chamfer must then also hide the part in that view better than the
+  slide, both fitted to the view (`VIEW_EVIDENCE`): drawers beat the Chamfer margin by turning 90
+  degrees into the cabinet, but turned into it they hide no better than they slide.
 
 Priors choose:
 - attachment (`ATTACH_WEIGHT`) and minimal motion (`ANGLE_WEIGHT`) rank the revolute starts: a part
@@ -342,31 +345,69 @@ class ViewDepth:
         return violation.mean(-1) + touch.topk(keep, dim=-1, largest=False).values.mean(-1)
 
 
+VIEW_EVIDENCE = 0.25
+"""In a backward fit with the camera position, the revolute template that won by Chamfer must also
+hide the part in the initial view better than the slide does (`hidden_rotation_cost` against
+`fit_hidden_translation`'s cost) by this fraction of the view's depth tolerance (its point spacing),
+else the slide wins: a difference below the spacing is no evidence, and the revolute's two extra
+degrees of freedom buy a lower cost on any part. Set on 44 backward fits of three train-split dumps
+(seeds 0-3, 10-15, 20-25): the true revolutes' margins were 0.35-0.44 tolerances (and a faucet's
+18), those of the drawers that beat the Chamfer margin -0.6-0.14; one window's 0.05 is lost.
+Errors 5 -> 2 of 44 (docs/aotnet.md)."""
+
+
+@dataclass
+class HiddenView:
+    """A part that hid its own initial placement, against the initial view: the part's final points,
+    centred on their mean, in units of their RMS radius and resampled, and the depth map of the
+    initial cloud in the same coordinates."""
+
+    centre: Tensor
+    """(3,) world."""
+    scale: float
+    """m per unit."""
+    source: Tensor
+    """(HIDDEN_FIT_POINTS, 3) the part's final points, normalized."""
+    view: ViewDepth
+
+    @classmethod
+    def build(cls, part1: Tensor, cloud0: Tensor, eye: Tensor) -> "HiddenView":
+        """From the part's final points part1 (K, 3), the whole initial cloud cloud0 (N, 3) and the
+        camera position eye (3,), world frame."""
+        part1, cloud0, eye = part1.float(), cloud0.float(), eye.float()
+        centre = part1.mean(0)
+        scale = float(rms_radius(part1[None], centre[None])[0].clamp_min(1e-3))
+        source = subsample(((part1 - centre) / scale)[None], HIDDEN_FIT_POINTS)[0]
+        view = ViewDepth.build(subsample(((cloud0 - centre) / scale)[None], HIDDEN_FIT_TARGET_POINTS)[0],
+                               (eye - centre) / scale)
+        return cls(centre, scale, source, view)
+
+    def cost(self, moved: Tensor) -> Tensor:
+        """(H,) `ViewDepth.hidden_fit_cost` of H placements moved (H, P, 3) of `source`, normalized units."""
+        return self.view.hidden_fit_cost(moved, HIDDEN_CONTACT)
+
+    @property
+    def tolerance_m(self) -> float:
+        """The view's depth tolerance (its points' spacing), m."""
+        return self.view.depth_tolerance * self.scale
+
+
 @torch.enable_grad()
-def fit_hidden_translation(part1: Tensor, cloud0: Tensor, eye: Tensor, guess: Tensor | None = None,
-                           steps: int = HIDDEN_FIT_STEPS, lr: float = 0.02) -> tuple[Tensor, float, float]:
+def fit_hidden_translation(hidden: HiddenView, guess: Tensor | None = None, steps: int = HIDDEN_FIT_STEPS,
+                           lr: float = 0.02) -> tuple[Tensor, float, float]:
     """The prismatic motion of a part that hid its own initial placement, from the view: the shortest
-    translation t such that the part's final points part1 (K, 3), moved back by t, lie nowhere the
-    initial view from eye (3,) saw as empty, with a fifth of them touching the surface it saw
-    (`ViewDepth.hidden_fit_cost` against cloud0 (N, 3), the whole initial cloud), world frame.
+    translation t such that the part's final points, moved back by t, lie nowhere the initial view
+    saw as empty, with a fifth of them touching the surface it saw (`HiddenView.cost`), world frame.
     Minimizes that cost + TRANSLATION_WEIGHT |t| (in part radii) from starts along the part's
     principal and the world axes plus `guess` (3,), a world translation (e.g. the Chamfer fit's).
     Returns (unit direction (3,), amount m, cost m)."""
-    dtype = part1.dtype
-    part1, cloud0, eye = part1.float(), cloud0.float(), eye.float()
-    guess = None if guess is None else guess.float()
-    centre = part1.mean(0)
-    scale = rms_radius(part1[None], centre[None])[0].clamp_min(1e-3)
-    source = subsample(((part1 - centre) / scale)[None], HIDDEN_FIT_POINTS)[0]
-    view = ViewDepth.build(subsample(((cloud0 - centre) / scale)[None], HIDDEN_FIT_TARGET_POINTS)[0],
-                           (eye - centre) / scale)
-    basis = torch.cat([principal_axes(source), torch.eye(3)])
+    basis = torch.cat([principal_axes(hidden.source), torch.eye(3)])
     starts = torch.cat([torch.cat([basis, -basis]) * d for d in HIDDEN_FIT_DISTANCES])
     if guess is not None:
-        starts = torch.cat([(guess / scale)[None], starts])
+        starts = torch.cat([(guess.float() / hidden.scale)[None], starts])
 
     def score(v: Tensor) -> tuple[Tensor, Tensor]:
-        cost = view.hidden_fit_cost(source[None] + v[:, None], HIDDEN_CONTACT)
+        cost = hidden.cost(hidden.source[None] + v[:, None])
         return cost, cost + TRANSLATION_WEIGHT * v.norm(dim=-1)
 
     objective = lambda p: score(p[0])[1]
@@ -376,7 +417,26 @@ def fit_hidden_translation(part1: Tensor, cloud0: Tensor, eye: Tensor, guess: Te
         i = int(total.argmin())
         t = -vector[i]
     amount = float(t.norm())
-    return (t / max(amount, 1e-9)).to(dtype), amount * float(scale), float(cost[i] * scale)
+    return t / max(amount, 1e-9), amount * hidden.scale, float(cost[i]) * hidden.scale
+
+
+@torch.enable_grad()
+def hidden_rotation_cost(hidden: HiddenView, fit: "JointFit", steps: int = HIDDEN_FIT_STEPS, lr: float = 0.02
+                         ) -> float:
+    """How well the revolute motion of `fit` (world frame), descended from there on the same view cost
+    as `fit_hidden_translation` (+ the ANGLE_WEIGHT prior), hides the part in the initial view: the
+    cost, m. The comparison with the slide's cost is fair only when both are fitted to it."""
+    vector = -(fit.axis * fit.amount).float()[None]  # moves the final points back
+    pivot = ((fit.pivot.float() - hidden.centre) / hidden.scale)[None]
+
+    def score(p: list[Tensor]) -> tuple[Tensor, Tensor]:
+        cost = hidden.cost(move("revolute", p[0], p[1], hidden.source))
+        return cost, cost + ANGLE_WEIGHT * p[0].norm(dim=-1)
+
+    objective = lambda p: score(p)[1]
+    vector, pivot = descend_starts([vector, pivot], objective, objective, steps, lr)
+    with torch.no_grad():
+        return float(score([vector, pivot])[0][0]) * hidden.scale
 
 
 def fit_template(kind: str, part0: Tensor, part1: Tensor, cloud0: Tensor,
@@ -420,15 +480,20 @@ def fit_joint(part0: Tensor, part1: Tensor, cloud0: Tensor,
               eye: Tensor | None = None) -> tuple[JointFit, dict[str, JointFit]]:
     """Both templates fitted (`fit_template`, guesses per template name) and the better one: (best,
     {kind: fit}). The lower cost wins; prismatic wins ties, and in the backward fit anything short of
-    `BACKWARD_REVOLUTE_MARGIN` (module docstring). With the camera position eye (3,), a chosen
-    backward prismatic joint is re-fitted to the view (`fit_hidden_translation`); its Chamfer cost,
-    which made the choice, is kept."""
+    `BACKWARD_REVOLUTE_MARGIN` (module docstring). With the camera position eye (3,), a backward
+    prismatic joint is re-fitted to the view (`fit_hidden_translation`; its Chamfer cost is kept),
+    and a backward revolute winner must also hide the part in that view better than the slide, by
+    `VIEW_EVIDENCE` (`hidden_rotation_cost`), or the slide wins."""
     fits = {kind: fit_template(kind, part0, part1, cloud0, (guesses or {}).get(kind), steps)
             for kind in ("revolute", "prismatic")}
     revolute, prismatic = fits["revolute"], fits["prismatic"]
     margin = BACKWARD_REVOLUTE_MARGIN if revolute.backward else 1.0
     best = revolute if revolute.cost < margin * prismatic.cost else prismatic
-    if best is prismatic and prismatic.backward and eye is not None:
-        axis, amount, _ = fit_hidden_translation(part1, cloud0, eye, prismatic.axis * prismatic.amount)
-        best = fits["prismatic"] = replace(prismatic, axis=axis, amount=amount)
+    if prismatic.backward and eye is not None:
+        hidden = HiddenView.build(part1, cloud0, eye)
+        axis, amount, slide_cost = fit_hidden_translation(hidden, prismatic.axis * prismatic.amount)
+        fits["prismatic"] = replace(prismatic, axis=axis.to(prismatic.axis.dtype), amount=amount)
+        turn_hides_better = best is revolute and (
+            slide_cost - hidden_rotation_cost(hidden, revolute) > VIEW_EVIDENCE * hidden.tolerance_m)
+        best = revolute if turn_hides_better else fits["prismatic"]
     return best, fits

@@ -76,9 +76,10 @@ doors overlap near 0.55-0.77, so a ratio alone cannot settle every case."""
 FIT_POINTS = 192
 """Points of each cloud used by the fit."""
 FIT_STEPS = 20
-"""Adam steps of the Chamfer fit. With FIT_POINTS, the fit's cost: on three dumped sets (68 train,
-85 test, 27 dev instances) 192 points and 20 steps gave the joint types and median axis and pivot
-errors of 384 and 40 within 2 instances per set at 0.40x the call (docs/aotnet.md)."""
+"""Adam steps of the Chamfer fit. With FIT_POINTS, the fit's cost: on three sets of dumped env clouds
+(68 train, 85 test, 27 dev instances) 192 points and 20 steps gave the joint types and median axis
+and pivot errors of 384 points and 40 steps (within one type per set) in half the call
+(docs/aotnet.md, "Where perception time goes")."""
 
 
 @dataclass

@@ -366,7 +366,7 @@ def _pinches(region: np.ndarray, outward: np.ndarray, kin: KinematicModel,
         # a handle beside a panel's raised rim).
         pieces = _pieces(top, piece_gap(under))
         if len(pieces) > 1:
-            return [p for piece in pieces for p in _pinches(piece, outward, kin, under)]
+            return [p for piece in pieces for p in _pinches(piece, outward, kin, under, band)]
         # One piece (a bar beside a face that stands nearly as proud, on a washing-machine door):
         # what stands out most is in a shallower band.
         if band / 2 >= PROTRUSION_MIN_DEPTH_M:

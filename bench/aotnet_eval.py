@@ -22,6 +22,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Literal
 
+import numpy as np
 import torch
 import tyro
 
@@ -391,6 +392,23 @@ def _finite(x):
     return None if isinstance(x, float) and math.isnan(x) else x
 
 
+def machine_reference_ms(repeats: int = 100) -> float:
+    """The machine's speed at the time, to read latencies by: the median ms of the joint fit's main
+    operation alone (a k-d tree query of 8 x 384 points into 384, seeded, one thread). In session 17
+    it measured 1.3 ms and, an hour later with nothing else running, 3.7 ms: this workplace's
+    machines slow down that much, and perception latency follows (0.14 s and 0.46 s)."""
+    from scipy.spatial import cKDTree
+
+    rng = np.random.default_rng(0)
+    tree, query = cKDTree(rng.standard_normal((384, 3))), rng.standard_normal((8 * 384, 3))
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        tree.query(query)
+        times.append(time.perf_counter() - t0)
+    return 1e3 * statistics.median(times)
+
+
 # ------------------------------------------------------------------------------------------------
 def main(cfg: EvalConfig) -> dict:
     if cfg.threads:
@@ -398,10 +416,11 @@ def main(cfg: EvalConfig) -> dict:
     result = json.loads(cfg.out.read_text()) if cfg.out.is_file() else {}
     runners = {"speed": speed, "synthetic": synthetic, "env": env_section}
     for section in cfg.sections:
-        t0 = time.perf_counter()
+        t0, reference_before = time.perf_counter(), machine_reference_ms()
         key = section if section != "env" else f"env_{cfg.asset_source}" + ("_refined" if cfg.env_refine_steps else "")
         result[key] = runners[section](cfg) | {
-            "wall_s": round(time.perf_counter() - t0, 1)}
+            "wall_s": round(time.perf_counter() - t0, 1),
+            "machine_reference_ms": {"before": reference_before, "after": machine_reference_ms()}}
     result["meta"] = {"git_commit": git_commit(), "torch_threads": torch.get_num_threads(),
                       "templates": aot.geometric_names(), "config": json.loads(json.dumps(asdict(cfg), default=str))}
     cfg.out.parent.mkdir(parents=True, exist_ok=True)

@@ -38,8 +38,9 @@ from aot_envs.assets.sources import DEV_DATASET_DIR as DEV
 class Args:
     env_id: str = "AOT/OpenDoor-v0"
     """The AOT env measured."""
-    modes: tuple[str, ...] = ("raw", "raw_jp", "aot_gt")
-    """Observation modes measured (a mode that cannot be built is reported with its error)."""
+    modes: tuple[str, ...] = ("raw", "raw_jp", "aot_gt", "aot")
+    """Observation modes measured (a mode that cannot be built is reported with its error). `aot`
+    resets include AOTNet's perception of the two clouds."""
     steps: int = 300
     """Steps timed per env and round (random actions)."""
     rounds: int = 5

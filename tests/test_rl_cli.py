@@ -1,8 +1,8 @@
 """`train_rl.py` end to end in a subprocess: a TQC raw_jp smoke run, its checkpoint and log, `--resume`.
 
 The run uses the stand-in env of `tests/rl_standin_env.py` (by `--env.env-id`), small networks
-and a few updates, so it takes seconds. `test_smoke_run_real_env` runs the same on the real
-`AOT/OpenDoor-v0` (about a minute: each process compiles lavapipe's pipelines for its first camera).
+and a few updates, so it takes seconds. `test_smoke_run_real_env` runs the first part on the real
+`AOT/OpenDoor-v0` (about a minute: the process compiles lavapipe's pipelines for its first camera).
 """
 
 from __future__ import annotations
@@ -107,6 +107,5 @@ def test_smoke_run_real_env(tmp_path):
     assert res.returncode == 0, res.stderr[-3000:]
     end = read_log(run)[-1]
     assert end["event"] == "end" and end["step"] == 300 and end["eval/episode_length"] > 0
-    res = train_rl("--resume", str(run), "--steps", "400", timeout=600)
-    assert res.returncode == 0, res.stderr[-3000:]
-    assert read_log(run)[-1]["step"] == 400
+    assert (run / "checkpoint.pt").is_file()
+    # (`--resume` is the stand-in test's: the same code path, without a second minute of start-up.)

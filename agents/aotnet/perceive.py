@@ -31,7 +31,7 @@ from agents.aotnet.encoder import subsample
 from agents.aotnet.model import GeometricNet, KinematicNet, load_network
 from agents.aotnet.joint_fit import FIT_STEPS, JointFit, fit_joint
 from agents.aotnet.refine import refine
-from agents.aotnet.segment import segment_moving
+from agents.aotnet.segment import nearest_distance, segment_moving
 
 WEIGHTS_DIR = Path(__file__).resolve().parent / "weights"
 """Shipped weights: `kinematic.pt` and `geometric.pt` (+ a JSON each saying how they were made)."""
@@ -244,13 +244,11 @@ def recover_initial_part(initial: Tensor, final: Tensor, mask0: Tensor, mask1: T
     in that rim, where grasps then landed (procedural env section: grasp on the part 0.906 -> 0.953,
     the part's IoU 0.80 -> 0.86; landing `onto` within the spacing too: 0.941 and 0.85).
     """
-    back = fit.move(final[mask1], -fit.amount)
-    landed = torch.cdist(initial, back).min(-1).values < spacing
+    landed = nearest_distance(initial, fit.move(final[mask1], -fit.amount)) < spacing
     hidden = changed0 & ~mask0
     if hidden.any():
-        moved = fit.move(initial[hidden])
         onto = torch.zeros_like(hidden)
-        onto[hidden] = torch.cdist(moved, final).min(-1).values < radius
+        onto[hidden] = nearest_distance(fit.move(initial[hidden]), final) < radius
         landed = landed | onto
     return mask0 | landed
 

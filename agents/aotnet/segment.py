@@ -62,12 +62,10 @@ def _self_knn(cloud: Tensor, k: int) -> tuple[Tensor, Tensor]:
     return torch.as_tensor(dist, dtype=cloud.dtype), torch.as_tensor(index, dtype=torch.long)
 
 
-def _cross_nearest(a: Tensor, b: Tensor) -> tuple[Tensor, Tensor]:
-    """Nearest-neighbour distances a -> b (N,) and b -> a (M,)."""
-    a64, b64 = a.double().numpy(), b.double().numpy()
-    ab = cKDTree(b64).query(a64)[0]
-    ba = cKDTree(a64).query(b64)[0]
-    return torch.as_tensor(ab, dtype=a.dtype), torch.as_tensor(ba, dtype=b.dtype)
+def nearest_distance(a: Tensor, b: Tensor) -> Tensor:
+    """(N,) distance from each point of a (N, 3) to its nearest point of b (M, 3), by a k-d tree: exact,
+    where float32 `torch.cdist`'s matrix-product form is up to 0.7 mm off at a few mm of spacing."""
+    return torch.as_tensor(cKDTree(b.double().numpy()).query(a.double().numpy())[0], dtype=a.dtype)
 
 
 def local_spacing(knn_dist: Tensor, k: int = 4) -> Tensor:
@@ -116,6 +114,16 @@ def surface_gap(points: Tensor, other: Tensor, eye: Tensor, k: int = 4, ray_fact
     return surface - depth_p
 
 
+def _moved(changed: Tensor, gap: Tensor, tolerance: Tensor, spacing: Tensor) -> Tensor:
+    """(N,) bool: the points of one cloud that moved, from the changed test's raw result (N,), each
+    point's `surface_gap` against the other view (N,) m, its changed-test radius (N,) m and its local
+    spacing (N,) m. Moved: changed and not hidden by the other view; or seen in what the other view
+    saw as free space (in front of its surface by more than the local spacing), however near another
+    surface: a static point would be seen again where it was. (The changed test alone misses a handle
+    3 cm proud of a door: once the door swings away, the body behind lies within its radius.)"""
+    return (changed & (gap >= -tolerance)) | (torch.isfinite(gap) & (gap > spacing))
+
+
 def segment_moving(initial: Tensor, final: Tensor, eye: Tensor | None = None, radius_factor: float = 3.0,
                    vote_k: int = 9) -> Segmentation:
     """initial (N, 3), final (M, 3) world-frame clouds -> moving-part masks of both.
@@ -148,7 +156,7 @@ def _segment_distinct(initial: Tensor, final: Tensor, eye: Tensor | None, radius
     """`segment_moving` on clouds without repeated points."""
     k = max(vote_k, 5)
     (d0, i0), (d1, i1) = _self_knn(initial, k), _self_knn(final, k)
-    near01, near10 = _cross_nearest(initial, final)
+    near01, near10 = nearest_distance(initial, final), nearest_distance(final, initial)
     spacing0, spacing1 = local_spacing(d0), local_spacing(d1)
     tol0, tol1 = radius_factor * spacing0, radius_factor * spacing1
     raw0, raw1 = near01 > tol0, near10 > tol1
@@ -156,12 +164,7 @@ def _segment_distinct(initial: Tensor, final: Tensor, eye: Tensor | None, radius
     if eye is None:
         return Segmentation(changed0, changed1, float(tol0.median()), changed0, changed1, spacing0)
     eye = torch.as_tensor(eye, dtype=initial.dtype)
-    gap0, gap1 = surface_gap(initial, final, eye), surface_gap(final, initial, eye)
-    # Moved: changed and not hidden by the other view; or seen in what the other view saw as free
-    # space (in front of its surface by more than the local spacing), however near another surface:
-    # a static point would be seen again where it was. (The changed test alone misses a handle
-    # 3 cm proud of a door: once the door swings away, the body behind lies within its radius.)
-    moved0 = (raw0 & (gap0 >= -tol0)) | (torch.isfinite(gap0) & (gap0 > spacing0))
-    moved1 = (raw1 & (gap1 >= -tol1)) | (torch.isfinite(gap1) & (gap1 > spacing1))
+    moved0 = _moved(raw0, surface_gap(initial, final, eye), tol0, spacing0)
+    moved1 = _moved(raw1, surface_gap(final, initial, eye), tol1, spacing1)
     return Segmentation(_vote(moved0, i0[:, :vote_k]), _vote(moved1, i1[:, :vote_k]), float(tol0.median()),
                         changed0, changed1, spacing0)

@@ -32,6 +32,7 @@ def main(cfg: TrainConfig) -> dict:
     import numpy as np
     import torch
 
+    from agents.provenance import git_commit
     from agents.rl.run_log import RunLog
     from agents.rl.trainer import Trainer
 
@@ -62,8 +63,8 @@ def main(cfg: TrainConfig) -> dict:
     if state is not None:
         trainer.restore(state, replay_state)
     log = RunLog(run_dir, tensorboard=cfg.log.tensorboard)
-    log.write(trainer.frames, {"event": "resume" if state is not None else "start",
-                               "resume_note": note, "config": cfg.to_dict()})
+    log.write(trainer.frames, {"event": "resume" if state is not None else "start", "resume_note": note,
+                               "git_commit": git_commit(), "config": cfg.to_dict()})
 
     # 4. Train (collect, update, log, evaluate, checkpoint) and write the final evaluation.
     final = trainer.train(log)

@@ -67,6 +67,11 @@ def test_tqc_raw_jp_smoke_run_then_resume(tmp_path):
 
     exported = export_policy(run, tmp_path / "tqc__raw_jp.pt")
     assert exported.stat().st_size < (run / "checkpoint.pt").stat().st_size / 3
+    from agents.provenance import git_commit
+
+    budget = json.loads(exported.with_suffix(".json").read_text())
+    assert budget["frames"] == 400 and budget["run"] == run.name
+    assert budget.get("trained_on_commits", []) == ([git_commit()] * 2 if git_commit() else [])  # start, resume
     agent = load_policy(exported)
     env = StandInOpenEnv(obs_mode="raw_jp")
     obs, info = env.reset(seed=1)

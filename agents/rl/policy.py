@@ -30,7 +30,8 @@ def _actor_state(loss_state: dict) -> dict:
 
 def export_policy(run_dir: str | Path, out: str | Path) -> Path:
     """Write the acting part of a run's checkpoint to `out` (atomic), and its training budget beside it
-    (`out` with suffix `.json`: steps, updates, seed, wall time, run, command) for the table."""
+    (`out` with suffix `.json`: steps, updates, seed, wall time, run, command, and the commits its
+    segments ran on, where its log recorded them) for the table."""
     checkpoint = resolve_checkpoint(run_dir)
     state = torch.load(checkpoint, map_location="cpu", weights_only=False)
     if "observation_shapes" not in state:
@@ -40,12 +41,14 @@ def export_policy(run_dir: str | Path, out: str | Path) -> Path:
     atomic_save({key: state[key] for key in ("config", "frames", "updates", "observation_shapes", "action_bounds")}
                 | {"actor": _actor_state(state["loss"])}, out)
     cfg = state["config"]
-    elapsed = [r["time/elapsed_s"] for r in read_log(checkpoint.parent) if "time/elapsed_s" in r]
+    records = read_log(checkpoint.parent)
+    elapsed = [r["time/elapsed_s"] for r in records if "time/elapsed_s" in r]
+    commits = [r["git_commit"] for r in records if r.get("event") in ("start", "resume") and r.get("git_commit")]
     out.with_suffix(".json").write_text(json.dumps({
         "frames": state["frames"], "updates": state["updates"], "seed": cfg["seed"],
         "wall_s": round(sum(_segment_ends(elapsed)), 1), "run": checkpoint.parent.name,
         "command": f"python train_rl.py --algo {cfg['algo']} --obs {cfg['obs']} --steps {state['frames']} "
-                   f"--seed {cfg['seed']}"}, indent=2))
+                   f"--seed {cfg['seed']}"} | ({"trained_on_commits": commits} if commits else {}), indent=2))
     return out
 
 

@@ -289,7 +289,9 @@ def test_a_turned_flap_hides_better_turned_back_than_slid_back():
     _, _, slide_cost = fit_hidden_translation(hidden)
     turn_cost = hidden_rotation_cost(hidden, truth)
     assert slide_cost - turn_cost > VIEW_EVIDENCE * hidden.tolerance_m
-    assert turn_cost < 0.1 * slide_cost
+    # 1.2-1.8 mm against 14: where the turn's descent ends depends on the depth map's cell edges
+    # (a 1e-5 change of the cell, exact k-d tree spacings against float32 `cdist`, moved it so).
+    assert turn_cost < 0.2 * slide_cost
 
 
 def test_a_slid_box_hides_as_well_slid_back_as_any_turn_can_beat_by_the_evidence_margin():
@@ -302,6 +304,34 @@ def test_a_slid_box_hides_as_well_slid_back_as_any_turn_can_beat_by_the_evidence
     # And a 90-degree turn into the wall about the box's back edge hides it no better than that.
     turn = JointFit("revolute", torch.tensor([0.0, 0.0, -1.0]), torch.tensor([0.0, 0.2, 0.3]), math.pi / 2, 0.0, True)
     assert slide_cost - hidden_rotation_cost(hidden, turn) <= VIEW_EVIDENCE * hidden.tolerance_m
+
+
+def test_the_final_part_slid_back_onto_where_it_was_floats_in_the_initial_views_empty_space():
+    # The forward fit's view cost (`JointFit.view_cost`): the flap, turned back by its true joint,
+    # lies flush in the wall the initial view saw; slid back so that its centre is where the flap's
+    # was, its tilted half stands out in front of that wall, where the view saw empty space.
+    wall, flap1, eye, truth = _flap_turned_out()
+    hidden = HiddenView.build(flap1, wall, eye)
+    centre0 = truth.move(flap1, -truth.amount).mean(0)
+    shift = flap1.mean(0) - centre0
+    slide = JointFit("prismatic", shift / shift.norm(), None, float(shift.norm()), 0.0, False)
+    turn_cost, slide_cost = hidden.moved_back_violation_m(truth), hidden.moved_back_violation_m(slide)
+    # The flap's top stands 13 cm proud of the wall; the cost counts what lies beyond the view's depth
+    # tolerance (its point spacing, 3.5 cm here), averaged over all the flap's points.
+    assert slide_cost > 0.005 and turn_cost < 0.05 * slide_cost
+
+
+def test_with_the_camera_the_forward_door_fit_adds_the_view_cost_that_the_slide_pays():
+    c0, c1, _, _ = _scene("door")
+    eye = torch.as_tensor(EYE, dtype=torch.float32)
+    seg = segment_moving(c0, c1, eye)
+    best, fits = fit_joint(c0[seg.initial_mask], c1[seg.final_mask], c0, eye=eye)
+    revolute, prismatic = fits["revolute"], fits["prismatic"]
+    assert best is revolute and not best.backward
+    assert revolute.decision_cost == revolute.cost + revolute.view_cost
+    # Turned back, the door's final points lie behind or on the closed door the camera saw (a few
+    # points at its edge stray); slid back, they stand in the room in front of the cabinet.
+    assert revolute.view_cost < 0.2 * revolute.cost < prismatic.view_cost / 10
 
 
 def test_joint_fit_moves_are_invertible_and_reject_an_empty_final_part():

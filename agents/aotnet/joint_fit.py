@@ -19,6 +19,12 @@ distances. The objective is a trimmed directed Chamfer distance (`trimmed_chamfe
   joint that wins the backward Chamfer must then also hide the part in that view better than the
   slide, both fitted to the view (`VIEW_EVIDENCE`): drawers beat the Chamfer margin by turning 90
   degrees into the cabinet, but turned into it they hide no better than they slide.
+- In the forward fit with the camera position, the templates are compared by the Chamfer cost plus
+  how far the part's final points, moved back by the joint, stand where the initial view saw empty
+  space (`JointFit.view_cost`): a slide can carry a bucket handle's visible arc onto its final
+  one, but then the rest of the final handle, moved back, floats where the initial view saw none.
+  The Chamfer alone cannot see that: it only asks where the initial points go, and a turn of more
+  than a right angle takes most of them out of the final view (their face turns away).
 
 Priors choose:
 - attachment (`ATTACH_WEIGHT`) and minimal motion (`ANGLE_WEIGHT`) rank the revolute starts: a part
@@ -96,6 +102,14 @@ class JointFit:
     """The chosen start's trimmed Chamfer distance, m."""
     backward: bool
     """Whether the fit ran from the final placement back to the initial cloud."""
+    view_cost: float = 0.0
+    """A forward fit with the camera position: how far, on average, the part's final points moved
+    back by this joint stand where the initial view saw empty space, m (`HiddenView.moved_back_violation_m`)."""
+
+    @property
+    def decision_cost(self) -> float:
+        """What the templates are compared by (`fit_joint`): the Chamfer cost plus the view cost, m."""
+        return self.cost + self.view_cost
 
     def move(self, x: Tensor, amount: float | None = None) -> Tensor:
         """Points x (N, 3) moved along the joint by `amount` (default: the fitted motion; negative
@@ -265,6 +279,13 @@ HIDDEN_FIT_TARGET_POINTS = 1024
 """Points of the initial cloud that make its depth map (`ViewDepth`)."""
 
 
+def _median_kth_spacing(points: Tensor, k: int) -> float:
+    """The median over points (P, D) of the distance to their k-th nearest point, themselves first
+    (a k-d tree: exact, and ~4x faster than the (P, P) distances at P = 1024)."""
+    x = points.double().numpy()
+    return float(torch.as_tensor(cKDTree(x).query(x, k=k)[0].reshape(len(x), -1)[:, -1]).median())
+
+
 @dataclass
 class ViewDepth:
     """The surface a camera saw, as a depth map over perspective ray coordinates (`segment.view_coordinates`):
@@ -298,8 +319,8 @@ class ViewDepth:
         forward = forward / forward.norm().clamp_min(1e-9)
         rays, depth = view_coordinates(surface, eye, forward)
         k = min(k + 1, len(surface))
-        tolerance = ray_factor * float(torch.cdist(rays, rays).topk(k, largest=False).values[:, -1].median())
-        depth_tol = float(torch.cdist(surface, surface).topk(k, largest=False).values[:, -1].median())
+        tolerance = ray_factor * _median_kth_spacing(rays, k)
+        depth_tol = _median_kth_spacing(surface, k)
         cell = max(tolerance / 2, 1e-6)
         origin = rays.min(0).values - 2 * tolerance
         size = ((rays.max(0).values + 2 * tolerance - origin) / cell).ceil().long() + 1
@@ -332,16 +353,22 @@ class ViewDepth:
         off = torch.where(hit, torch.zeros_like(depth), ((rays - to).pow(2).sum(-1).add(1e-12).sqrt() + self.cell) * depth.abs())
         return ahead.reshape(shape), off.reshape(shape)
 
+    def free_space_violation(self, points: Tensor) -> Tensor:
+        """(..., P) how far each of points (..., P, 3) stands where the view saw empty space: in front
+        of the seen surface beyond `depth_tolerance`, or off it (`gap`)."""
+        return self._violation(*self.gap(points))
+
+    def _violation(self, ahead: Tensor, off: Tensor) -> Tensor:
+        return torch.relu(torch.nan_to_num(ahead, nan=0.0) - self.depth_tolerance) + off
+
     def hidden_fit_cost(self, points: Tensor, contact: float) -> Tensor:
         """(H,) the cost of a placement of a part's points (H, P, 3) that the view may have hidden: the
-        mean of how far they lie in front of the seen surface (beyond `depth_tolerance`) or off it,
-        plus the mean depth gap of the `contact` fraction of them nearest the surface (a hidden part
-        still touches what hides it: a drawer's front is flush with the cabinet's)."""
+        mean of their `free_space_violation`, plus the mean depth gap of the `contact` fraction of
+        them nearest the surface (a hidden part still touches what hides it: a drawer's front is
+        flush with the cabinet's)."""
         ahead, off = self.gap(points)
-        hit = ~torch.isnan(ahead)
-        ahead = torch.nan_to_num(ahead, nan=0.0)
-        violation = torch.relu(ahead - self.depth_tolerance) + off
-        touch = torch.where(hit, ahead.abs(), off)
+        violation = self._violation(ahead, off)
+        touch = torch.where(torch.isnan(ahead), off, torch.nan_to_num(ahead, nan=0.0).abs())  # no nan in any branch's gradient
         keep = max(1, int(round(contact * points.shape[-2])))
         return violation.mean(-1) + touch.topk(keep, dim=-1, largest=False).values.mean(-1)
 
@@ -386,6 +413,12 @@ class HiddenView:
     def cost(self, moved: Tensor) -> Tensor:
         """(H,) `ViewDepth.hidden_fit_cost` of H placements moved (H, P, 3) of `source`, normalized units."""
         return self.view.hidden_fit_cost(moved, HIDDEN_CONTACT)
+
+    def moved_back_violation_m(self, fit: "JointFit") -> float:
+        """The mean `ViewDepth.free_space_violation` of the part's final points moved back by `fit`
+        (world frame), m: a part stood nowhere the initial view saw empty space."""
+        back = fit.move(self.source * self.scale + self.centre, -fit.amount)
+        return float(self.view.free_space_violation((back - self.centre) / self.scale).mean()) * self.scale
 
     @property
     def tolerance_m(self) -> float:
@@ -481,15 +514,19 @@ def fit_joint(part0: Tensor, part1: Tensor, cloud0: Tensor,
               eye: Tensor | None = None) -> tuple[JointFit, dict[str, JointFit]]:
     """Both templates fitted (`fit_template`, guesses per template name) and the better one: (best,
     {kind: fit}). The lower cost wins; prismatic wins ties, and in the backward fit anything short of
-    `BACKWARD_REVOLUTE_MARGIN` (module docstring). With the camera position eye (3,), a backward
-    prismatic joint is re-fitted to the view (`fit_hidden_translation`; its Chamfer cost is kept),
-    and a backward revolute winner must also hide the part in that view better than the slide, by
-    `VIEW_EVIDENCE` (`hidden_rotation_cost`), or the slide wins."""
+    `BACKWARD_REVOLUTE_MARGIN` (module docstring). With the camera position eye (3,), a forward fit's
+    cost adds its `view_cost` (the final part moved back must not stand in the initial view's empty
+    space); a backward prismatic joint is re-fitted to the view (`fit_hidden_translation`; its
+    Chamfer cost is kept), and a backward revolute winner must also hide the part in that view better
+    than the slide, by `VIEW_EVIDENCE` (`hidden_rotation_cost`), or the slide wins."""
     fits = {kind: fit_template(kind, part0, part1, cloud0, (guesses or {}).get(kind), steps)
             for kind in ("revolute", "prismatic")}
+    if eye is not None and not fits["prismatic"].backward:
+        hidden = HiddenView.build(part1, cloud0, eye)
+        fits = {kind: replace(f, view_cost=hidden.moved_back_violation_m(f)) for kind, f in fits.items()}
     revolute, prismatic = fits["revolute"], fits["prismatic"]
     margin = BACKWARD_REVOLUTE_MARGIN if revolute.backward else 1.0
-    best = revolute if revolute.cost < margin * prismatic.cost else prismatic
+    best = revolute if revolute.decision_cost < margin * prismatic.decision_cost else prismatic
     if prismatic.backward and eye is not None:
         hidden = HiddenView.build(part1, cloud0, eye)
         axis, amount, slide_cost = fit_hidden_translation(hidden, prismatic.axis * prismatic.amount)

@@ -99,7 +99,8 @@ class Perception:
     network_kinematic: KinematicAOT | None = None
     """The kinematic net's own estimate (the start of the joint fit)."""
     fit_cost_m: dict[str, float] = field(default_factory=dict)
-    """Each template's joint-fit cost (trimmed Chamfer, m); empty without the fit."""
+    """Each template's joint-fit cost (trimmed Chamfer plus `JointFit.view_cost`, m), which chose the
+    template; empty without the fit."""
 
 
 @dataclass
@@ -226,9 +227,9 @@ def _fitted(net: KinematicAOT, part0: Tensor, part1: Tensor, initial: Tensor, st
     guess = (net.axis, net.pivot, net.range_estimate)
     best, fits = fit_joint(part0, part1, initial, {net.template: guess}, steps, eye=eye)
     other = fits["prismatic" if best.kind == "revolute" else "revolute"]
-    margin = other.cost / max(best.cost + other.cost, 1e-12)
+    margin = other.decision_cost / max(best.decision_cost + other.decision_cost, 1e-12)
     kin = KinematicAOT(best.kind, margin, best.axis, best.pivot, best.amount)
-    return kin, {k: f.cost for k, f in fits.items()}, best
+    return kin, {k: f.decision_cost for k, f in fits.items()}, best
 
 
 def recover_initial_part(initial: Tensor, final: Tensor, mask0: Tensor, mask1: Tensor, changed0: Tensor,

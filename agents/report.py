@@ -76,6 +76,21 @@ def per_task_table(result: dict) -> str:
     return "\n".join(lines)
 
 
+def _merges_note(meta: dict) -> str:
+    """Which rows `evaluate.py --merge-into` re-ran after the first run, each policy by its latest
+    run: ' Rows re-run since: ...' or ''."""
+    merges = meta.get("merges", [])
+    latest = {policy: i for i, merge in enumerate(merges) for policy in merge.get("policies", [])}
+    if not latest:
+        return ""
+    groups: dict[int, list[str]] = {}
+    for policy, i in latest.items():
+        groups.setdefault(i, []).append(policy)
+    parts = [f"{', '.join(sorted(groups[i]))} on git {merges[i].get('git_commit', '?')[:10]} "
+             f"({merges[i].get('date', '?')[:10]})" for i in sorted(groups)]
+    return " Rows re-run since (`--merge-into`), each policy by its latest run: " + "; ".join(parts) + "."
+
+
 def render_markdown(result: dict) -> str:
     cfg = result["config"]
     meta = result.get("meta", {})
@@ -83,7 +98,7 @@ def render_markdown(result: dict) -> str:
         f"Split `{cfg['split']}` of the `{cfg['asset_source']}` assets, {cfg['episodes']} episode(s) per task, "
         f"seed {cfg['seed']}. Produced by `{meta.get('command', 'python evaluate.py')}` in "
         f"{meta.get('wall_s', float('nan')):.0f} s on {meta.get('cpu_count', '?')} cores "
-        f"(git {meta.get('git_commit', '?')[:10]})."
+        f"(git {meta.get('git_commit', '?')[:10]})." + _merges_note(meta)
     )
     return (
         "# Success rates\n\n" + head + "\n\n## Average over tasks\n\n" + summary_table(result)

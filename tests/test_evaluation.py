@@ -205,3 +205,18 @@ def test_the_published_table_renders_all_its_files(tmp_path):
     assert "| always | 100.0" in readme.read_text() and "old" not in readme.read_text()
     assert "checkpoints/rl/{algo}__{obs}.pt" in (tmp_path / "README.md").read_text()  # results/README.md
     assert (tmp_path / "table.md").exists() and (tmp_path / "success_by_task.png").stat().st_size > 0
+
+
+def test_the_table_header_names_the_latest_run_of_each_merged_policy():
+    # `--merge-into` replaces some policies' rows; the header must not claim the first run's commit
+    # for rows that a later commit produced.
+    from agents.report import render_markdown
+
+    result = {"config": {"split": "test", "asset_source": "procedural", "episodes": 1, "seed": 0},
+              "meta": {"command": "python evaluate.py --table", "wall_s": 1.0, "cpu_count": 2, "git_commit": "a" * 40,
+                       "merges": [{"policies": ["aotnet", "oracle"], "git_commit": "b" * 40, "date": "2026-12-20T01:00:00Z"},
+                                  {"policies": ["aotnet"], "git_commit": "c" * 40, "date": "2026-12-21T01:00:00Z"}]},
+              "episodes": [], "summary": ev.summarize([])}
+    head = render_markdown(result).split("## Average")[0]
+    assert "git aaaaaaaaaa" in head  # the first run, for the rows never re-run
+    assert "oracle on git bbbbbbbbbb (2026-12-20); aotnet on git cccccccccc (2026-12-21)" in head

@@ -521,14 +521,13 @@ def fit_joint(part0: Tensor, part1: Tensor, cloud0: Tensor,
     than the slide, by `VIEW_EVIDENCE` (`hidden_rotation_cost`), or the slide wins."""
     fits = {kind: fit_template(kind, part0, part1, cloud0, (guesses or {}).get(kind), steps)
             for kind in ("revolute", "prismatic")}
-    if eye is not None and not fits["prismatic"].backward:
-        hidden = HiddenView.build(part1, cloud0, eye)
+    hidden = HiddenView.build(part1, cloud0, eye) if eye is not None else None
+    if hidden is not None and not fits["prismatic"].backward:
         fits = {kind: replace(f, view_cost=hidden.moved_back_violation_m(f)) for kind, f in fits.items()}
     revolute, prismatic = fits["revolute"], fits["prismatic"]
     margin = BACKWARD_REVOLUTE_MARGIN if revolute.backward else 1.0
     best = revolute if revolute.decision_cost < margin * prismatic.decision_cost else prismatic
-    if prismatic.backward and eye is not None:
-        hidden = HiddenView.build(part1, cloud0, eye)
+    if hidden is not None and prismatic.backward:
         axis, amount, slide_cost = fit_hidden_translation(hidden, prismatic.axis * prismatic.amount)
         fits["prismatic"] = replace(prismatic, axis=axis.to(prismatic.axis.dtype), amount=amount)
         turn_hides_better = best is revolute and (

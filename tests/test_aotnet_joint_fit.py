@@ -6,6 +6,7 @@ A small z-buffer keeps only the points the camera sees, as a depth camera would.
 """
 
 import math
+from dataclasses import replace
 from functools import lru_cache
 
 import numpy as np
@@ -13,7 +14,7 @@ import pytest
 import torch
 
 from agents.aotnet.joint_fit import (VIEW_EVIDENCE, HiddenView, JointFit, ViewDepth, fit_hidden_translation,
-                                    fit_joint, hidden_rotation_cost, trimmed_chamfer)
+                                    fit_joint, hidden_rotation_cost, land_motion, trimmed_chamfer)
 from agents.aotnet.segment import segment_moving
 
 EYE = np.array([-1.3, 0.5, 1.1])
@@ -424,3 +425,20 @@ def test_segmentation_neighbours_and_surface_gap_match_brute_force():
     got = surface_gap(a, b, eye)
     torch.testing.assert_close(got, surface - depth_a, atol=1e-5, rtol=0)
     assert (got > 0.02).any() and (got < -0.02).any() and torch.isinf(got).any()  # all three cases occur
+
+
+def test_landing_puts_a_backward_slide_that_stopped_short_back_where_the_front_was():
+    # A drawer's depth from the view's depth map is only as fine as the cloud's spacing; its final
+    # front, moved back, must land on the initial front (where the cabinet's front still is).
+    c0, c1, _, _ = _scene("drawer")
+    eye = torch.as_tensor(EYE, dtype=torch.float32)
+    seg = segment_moving(c0, c1, eye)
+    part1 = c1[seg.final_mask]
+    best, _ = fit_joint(c0[seg.initial_mask], part1, c0, eye=eye)
+    true = replace(best, axis=torch.tensor([-1.0, 0.0, 0.0]), amount=0.3)
+    for start in (0.25, 0.3, 0.35):  # 17% short, exact, 17% long
+        landed = land_motion(replace(true, amount=start), part1, c0, seg.spacing_initial)
+        assert landed.amount == pytest.approx(0.3, abs=0.01), start
+    # Where no amount lands more points than the fitted one (nothing seen to land on), it stays.
+    elsewhere = c0 + torch.tensor([0.0, 5.0, 0.0])
+    assert land_motion(replace(true, amount=0.25), part1, elsewhere, seg.spacing_initial).amount == 0.25

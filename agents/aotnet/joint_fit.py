@@ -534,3 +534,37 @@ def fit_joint(part0: Tensor, part1: Tensor, cloud0: Tensor,
             slide_cost - hidden_rotation_cost(hidden, revolute) > VIEW_EVIDENCE * hidden.tolerance_m)
         best = revolute if turn_hides_better else fits["prismatic"]
     return best, fits
+
+
+LANDING_RANGE = 0.3
+"""`land_motion` searches the motion amount within this fraction of the fitted one, either way."""
+LANDING_CANDIDATES = 31
+"""Amounts `land_motion` tries (2% of the fitted amount apart with LANDING_RANGE = 0.3: the landing peak is about 2 of the
+cloud's spacings wide, 5-10% of a drawer's travel)."""
+LANDING_POINTS = 256
+"""The part's final points `land_motion` moves back (a subsample)."""
+
+
+def land_motion(fit: JointFit, part1: Tensor, cloud0: Tensor, spacing0: Tensor) -> JointFit:
+    """A backward fit's motion amount re-chosen along its own axis (and pivot): the amount within
+    LANDING_RANGE of the fitted one after which most of the part's final points part1 (K, 3), moved
+    back, land on points of the initial cloud cloud0 (N, 3), each within that point's local spacing
+    spacing0 (N,) m (`segment.local_spacing`). World frame; the fit is returned unchanged where no
+    amount lands more points than the fitted one.
+
+    Why: where the part hid its own initial placement, the backward fits judge a drawer's depth by
+    the view's depth map, whose resolution is the cloud's spacing. On a large object that is a few
+    cm (a 1.4 m table's 2048 points: 3 cm), and the slide came out 3-6 cm short of a dev table's
+    0.74 m drawer. Then the final front, moved back, stood in front of the initial one, and its
+    initial points were not recovered (`perceive.recover_initial_part`): 2-31 of 330-530. The
+    front's final points, moved back, land on its initial ones only at the true amount, a peak
+    about 2 spacings wide."""
+    source = subsample(part1[None], LANDING_POINTS)[0]
+    amounts = fit.amount * torch.linspace(1 - LANDING_RANGE, 1 + LANDING_RANGE, LANDING_CANDIDATES)
+    back = torch.stack([fit.move(source, -float(a)) for a in amounts])  # (A, P, 3)
+    distance, index = cKDTree(cloud0.double().numpy()).query(back.reshape(-1, 3).double().numpy())
+    landed = (torch.as_tensor(distance) < spacing0.double()[torch.as_tensor(index)]).reshape(len(amounts), -1).sum(-1)
+    best = int(landed.argmax())
+    if landed[best] <= landed[LANDING_CANDIDATES // 2]:
+        return fit
+    return replace(fit, amount=float(amounts[best]))

@@ -29,7 +29,7 @@ from torch import Tensor
 from agents.aotnet.data import KINEMATIC_NAMES, PRISMATIC
 from agents.aotnet.encoder import subsample
 from agents.aotnet.model import GeometricNet, KinematicNet, load_network
-from agents.aotnet.joint_fit import FIT_STEPS, JointFit, fit_joint
+from agents.aotnet.joint_fit import FIT_STEPS, JointFit, fit_joint, land_motion
 from agents.aotnet.refine import refine
 from agents.aotnet.segment import nearest_distance, segment_moving
 
@@ -221,11 +221,15 @@ def _memo_key(initial, final, eye, model: AOTNetModels, refine_steps: int, fit_s
     return digest.hexdigest(), eye is None, id(model), refine_steps, fit_steps
 
 
-def _fitted(net: KinematicAOT, part0: Tensor, part1: Tensor, initial: Tensor, steps: int, eye: Tensor | None
-            ) -> tuple[KinematicAOT, dict, JointFit]:
-    """The joint fit started from the network's estimate: (kinematic AOT, cost per template, the fit)."""
+def _fitted(net: KinematicAOT, part0: Tensor, part1: Tensor, initial: Tensor, spacing0: Tensor, steps: int,
+            eye: Tensor | None) -> tuple[KinematicAOT, dict, JointFit]:
+    """The joint fit started from the network's estimate: (kinematic AOT, cost per template, the fit).
+    A backward fit's amount is then re-chosen by where the part's final points land (`land_motion`;
+    spacing0 (N,) m: the initial points' local spacing)."""
     guess = (net.axis, net.pivot, net.range_estimate)
     best, fits = fit_joint(part0, part1, initial, {net.template: guess}, steps, eye=eye)
+    if best.backward:
+        best = land_motion(best, part1, initial, spacing0)
     other = fits["prismatic" if best.kind == "revolute" else "revolute"]
     margin = other.decision_cost / max(best.decision_cost + other.decision_cost, 1e-12)
     kin = KinematicAOT(best.kind, margin, best.axis, best.pivot, best.amount)
@@ -272,7 +276,7 @@ def _perceive(initial: Tensor, final: Tensor, model: AOTNetModels | None, eye: T
     net_kin = _kinematics(model.kinematic, part0 if len(part0) else part1, part1)
     kin, costs = net_kin, {}
     if fit_steps > 0:
-        kin, costs, fit = _fitted(net_kin, part0, part1, initial, fit_steps, eye)
+        kin, costs, fit = _fitted(net_kin, part0, part1, initial, seg.spacing_initial, fit_steps, eye)
         mask0 = recover_initial_part(initial, final, mask0, mask1, seg.changed_initial, fit, seg.spacing_initial, seg.radius)
         part0 = initial[mask0]
     if kin.confidence < MIN_TYPE_CONFIDENCE:

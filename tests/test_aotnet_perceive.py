@@ -8,7 +8,7 @@ from agents.aotnet import data
 from agents.aotnet.encoder import EncoderConfig
 from agents.aotnet.model import GeometricNet, KinematicNet
 from agents.aotnet.perceive import AOTNetModels, perceive
-from agents.aotnet.segment import segment_moving
+from agents.aotnet.segment import distinct_points, segment_moving
 
 TINY = EncoderConfig.preset("tiny")
 
@@ -69,6 +69,16 @@ def test_a_cloud_resampled_with_repeats_segments_like_its_distinct_points():
     assert torch.equal(repeated.initial_mask, distinct.initial_mask[i0])
     assert torch.equal(repeated.final_mask, distinct.final_mask[i1])
     assert 0 < repeated.num_moving < len(i0) / 2
+
+
+def test_distinct_points_keeps_first_occurrences_in_order_and_maps_every_row_back():
+    cloud = torch.tensor([[1.0, 2.0, 3.0], [0.0, 0.0, 0.0], [1.0, 2.0, 3.0], [-0.0, 0.0, -0.0], [5.0, 5.0, 5.0]])
+    distinct, inverse = distinct_points(cloud)
+    assert torch.equal(distinct, cloud[[0, 1, 4]])  # -0.0 equals 0.0
+    assert torch.equal(inverse, torch.tensor([0, 1, 0, 1, 2])) and torch.equal(distinct[inverse], cloud)
+    fresh = torch.randn(50, 3)
+    same, identity = distinct_points(fresh)
+    assert torch.equal(same, fresh) and torch.equal(identity, torch.arange(50))
 
 
 def test_perceive_returns_world_frame_aot_instances(models):

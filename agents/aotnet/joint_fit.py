@@ -50,7 +50,7 @@ from torch import Tensor
 from agents.aotnet.data import axis_angle_matrix
 from agents.aotnet.encoder import subsample
 from agents.aotnet.model import rms_radius
-from agents.aotnet.segment import view_coordinates
+from agents.aotnet.segment import distinct_points, view_coordinates
 
 TRIM = 0.3
 """Fraction of worst-matched points the forward Chamfer ignores (segmentation errors, occlusion)."""
@@ -312,8 +312,7 @@ class ViewDepth:
         repeated k times is its own k-th neighbour: spacing 0, and a grid of 1e-6 cells)."""
         from scipy.ndimage import distance_transform_edt
 
-        distinct = torch.unique(surface, dim=0)
-        surface = distinct if len(distinct) < len(surface) else surface  # (unique sorts: keep the order otherwise)
+        surface = distinct_points(surface)[0]
 
         forward = surface.mean(0) - eye
         forward = forward / forward.norm().clamp_min(1e-9)

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
 import torch
 from scipy.spatial import cKDTree
 from torch import Tensor
@@ -60,6 +61,20 @@ def _self_knn(cloud: Tensor, k: int) -> tuple[Tensor, Tensor]:
     dist, index = cKDTree(points).query(points, k=k)
     dist, index = dist.reshape(len(cloud), k), index.reshape(len(cloud), k)
     return torch.as_tensor(dist, dtype=cloud.dtype), torch.as_tensor(index, dtype=torch.long)
+
+
+def distinct_points(points: Tensor) -> tuple[Tensor, Tensor]:
+    """(distinct (D, 3), inverse (N,)): the distinct rows of points (N, 3) in the order they first
+    occur (so a cloud without repeats comes back as it is), and each row's index among them.
+    Rows compare by their bytes (numpy's unique on a void view: ~10x faster than
+    `torch.unique(dim=0)` at N = 2048), with -0.0 made 0.0 first so equal values are equal bytes."""
+    rows = np.ascontiguousarray((points.detach() + 0.0).numpy())
+    key = rows.view(np.dtype((np.void, rows.dtype.itemsize * rows.shape[1]))).ravel()
+    _, first, inverse = np.unique(key, return_index=True, return_inverse=True)
+    order = np.argsort(first)  # np.unique sorts by bytes; back to first occurrence
+    rank = np.empty_like(order)
+    rank[order] = np.arange(len(order))
+    return points[torch.as_tensor(first[order])], torch.as_tensor(rank[inverse.ravel()], dtype=torch.long)
 
 
 def nearest_distance(a: Tensor, b: Tensor) -> Tensor:
@@ -138,8 +153,8 @@ def segment_moving(initial: Tensor, final: Tensor, eye: Tensor | None = None, ra
     """
     if initial.shape[0] < 2 or final.shape[0] < 2:
         raise ValueError("segment_moving needs at least 2 points in each cloud")
-    distinct0, inverse0 = torch.unique(initial, dim=0, return_inverse=True)
-    distinct1, inverse1 = torch.unique(final, dim=0, return_inverse=True)
+    distinct0, inverse0 = distinct_points(initial)
+    distinct1, inverse1 = distinct_points(final)
     if len(distinct0) == len(initial) and len(distinct1) == len(final):
         return _segment_distinct(initial, final, eye, radius_factor, vote_k)
     # A render with fewer pixels than the cloud's size is resampled with repeats; a repeated point

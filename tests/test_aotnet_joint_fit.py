@@ -107,7 +107,10 @@ def test_with_the_camera_position_revealed_and_hidden_static_surfaces_are_not_th
     assert _precision(seeing.final_mask, part1) > 0.95
     assert _precision(seeing.initial_mask, part0) > 0.95
     assert seeing.final_mask.sum() > 0.5 * part1.sum()  # and most of the door is still found
-    assert (seeing.changed_final | seeing.final_mask).equal(seeing.changed_final)
+    # The points that moved without changing are seen where the initial view saw nothing (the
+    # door's swung-out edge against the background): all on the door.
+    unchanged = seeing.final_mask & ~seeing.changed_final
+    assert unchanged.any() and bool((unchanged <= part1).all())
 
 
 def _knob(rng, centre):
@@ -137,6 +140,26 @@ def test_a_part_that_stood_in_the_other_views_free_space_moved_though_a_surface_
     for mask, truth in ((seg.initial_mask, knob0), (seg.final_mask, knob1)):
         assert (mask & truth).sum() > 0.6 * truth.sum()
         assert _precision(mask, truth) == 1.0  # and not one wall point
+
+
+def test_a_part_seen_where_the_other_view_saw_nothing_moved_though_a_static_part_lies_near():
+    # A double door's left leaf with its knob swings out of view; the right leaf's knob, 1 cm
+    # away, lies within the changed test's radius of the left knob, so few left-knob points
+    # "changed". But the final view sees nothing along their rays (the doorway is empty), which
+    # a static point, seen again where it was, cannot be. (Without that: 6 of the knob's 32 points.)
+    y, z = np.eye(3)[1:]
+    rng = np.random.default_rng(1)
+    left = _plane(rng, np.array([0.0, -0.3, 0.0]), 0.3 * y, 0.6 * z, 3000)
+    right = _plane(rng, np.array([0.0, 0.0, 0.0]), 0.3 * y, 0.6 * z, 3000)
+    knob_right = _knob(rng, np.array([0.0, 0.035, 0.3]))
+    c0, l0 = _render([left, _knob(rng, np.array([0.0, -0.035, 0.3])), right, knob_right], rng)
+    c1, _ = _render([right, knob_right], rng)
+    knob0, leaf0 = torch.as_tensor(l0 == 1), torch.as_tensor(l0 <= 1)
+    seg = segment_moving(c0, c1, torch.as_tensor(EYE, dtype=torch.float32))
+    assert (seg.changed_initial & knob0).sum() < 0.25 * knob0.sum()
+    assert (seg.initial_mask & knob0).sum() > 0.6 * knob0.sum()
+    assert (seg.initial_mask & leaf0).sum() > 0.9 * leaf0.sum()
+    assert _precision(seg.initial_mask, leaf0) == 1.0  # the left leaf and its knob only
 
 
 def test_the_initial_part_is_recovered_where_its_moved_back_points_land_not_around_them():

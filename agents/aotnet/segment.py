@@ -13,7 +13,8 @@ along the same camera ray (`surface_gap`). Two kinds of "changed" points that ar
 dropped: an initial point that the final view cannot see because something now stands in front of
 it (a static surface the opened door hides), and a final point that lay behind the initial view's
 surface (the cabinet interior the door revealed). And a point in the other view's free space (in
-front of its surface by more than the local spacing) moved, even where the changed test missed it
+front of its surface by more than the local spacing, or on a ray along which it saw nothing) moved,
+even where the changed test missed it
 because another surface lies within its radius: a static point would be seen again where it was.
 One exception remains ambiguous and stays excluded: a part that moves towards the camera hides its
 own initial placement (a drawer's front), so the joint fit matches the part's final points against
@@ -133,10 +134,12 @@ def _moved(changed: Tensor, gap: Tensor, tolerance: Tensor, spacing: Tensor) -> 
     """(N,) bool: the points of one cloud that moved, from the changed test's raw result (N,), each
     point's `surface_gap` against the other view (N,) m, its changed-test radius (N,) m and its local
     spacing (N,) m. Moved: changed and not hidden by the other view; or seen in what the other view
-    saw as free space (in front of its surface by more than the local spacing), however near another
-    surface: a static point would be seen again where it was. (The changed test alone misses a handle
-    3 cm proud of a door: once the door swings away, the body behind lies within its radius.)"""
-    return (changed & (gap >= -tolerance)) | (torch.isfinite(gap) & (gap > spacing))
+    saw as free space (in front of its surface by more than the local spacing, or on a ray along which
+    it saw nothing: gap +inf), however near another surface: a static point would be seen again where
+    it was. (The changed test alone misses a handle 3 cm proud of a door: once the door swings away,
+    the body behind lies within its radius; and the handle of one leaf of a double door lies within it
+    of the other leaf's, while the final view sees through where it was into the empty doorway.)"""
+    return (changed & (gap >= -tolerance)) | (gap > spacing)
 
 
 def segment_moving(initial: Tensor, final: Tensor, eye: Tensor | None = None, radius_factor: float = 3.0,

@@ -37,7 +37,7 @@ from agents.aotnet.metrics import angle_deg, geometric_metrics, kinematic_metric
 from agents.aotnet.model import build  # noqa: E402
 from agents.aotnet.perceive import PERCEPTION_THREADS, WEIGHTS_DIR, load_default_model, perceive  # noqa: E402
 from agents.aotnet.refine import refine, refine_joint  # noqa: E402
-from agents.provenance import git_commit  # noqa: E402
+from agents.provenance import git_commit, run_record  # noqa: E402
 
 Section = Literal["speed", "synthetic", "env"]
 
@@ -418,8 +418,8 @@ def main(cfg: EvalConfig) -> dict:
     for section in cfg.sections:
         t0, reference_before = time.perf_counter(), machine_reference_ms()
         key = section if section != "env" else f"env_{cfg.asset_source}" + ("_refined" if cfg.env_refine_steps else "")
-        result[key] = runners[section](cfg) | {
-            "wall_s": round(time.perf_counter() - t0, 1),
+        # Each section records its own run: sections are re-run one at a time, on different commits.
+        result[key] = runners[section](cfg) | run_record(time.perf_counter() - t0) | {
             "machine_reference_ms": {"before": reference_before, "after": machine_reference_ms()}}
     result["meta"] = {"git_commit": git_commit(), "torch_threads": torch.get_num_threads(),
                       "templates": aot.geometric_names(), "config": json.loads(json.dumps(asdict(cfg), default=str))}

@@ -555,6 +555,12 @@ def ground_grasp(points: np.ndarray, kin: KinematicModel, front: np.ndarray | No
     return ground_grasps(points, kin, front, obstacles, handle_points)[0]
 
 
+SHORT_LEVER_FRACTION = 0.75
+"""A pinch of a protrusion with less than this fraction of the best protrusion pinch's leverage (its
+distance from a revolute axis) comes after the others of its kind, depth and path: a washing
+machine's round door window stands out as far as its handle, but the handle is at the door's edge.
+Pinches along one handle bar have near-equal leverage, so this leaves them in their order."""
+
 DISTINCT_GRASP_M = 0.03
 """Two grasps whose positions lie closer than this, with approaches within acos(`DISTINCT_APPROACH_COS`),
 are the same attempt: a fallback must differ by more (the next pinch 1 cm along the same bar fails
@@ -593,8 +599,9 @@ def ground_grasps(points: np.ndarray, kin: KinematicModel, front: np.ndarray | N
     procedural washing-machine doors the hook lost the handle at 3% open, and a backed-off pinch
     opened them); with leverage before
     without; an opening path clear of the rest of the object (`path_collisions`) before one that
-    jams; planned depth before backed off; then kind and candidate order. The rest follow by how
-    obstructed they are. A grasp that repeats a better one is dropped (`drop_repeats`): the list is
+    jams; planned depth before backed off; then kind, a protrusion's leverage (`SHORT_LEVER_FRACTION`:
+    labelled handles keep their place) and candidate order. The rest follow by how obstructed they
+    are. A grasp that repeats a better one is dropped (`drop_repeats`): the list is
     what the controller falls back on when a grasp fails.
     """
     centroid = points.mean(0)
@@ -613,6 +620,7 @@ def ground_grasps(points: np.ndarray, kin: KinematicModel, front: np.ndarray | N
     candidates: list[tuple[int, GroundedGrasp]] = []  # (kind rank, grasp)
     if handle_points is not None and len(handle_points) >= 4:
         candidates += [(0, GroundedGrasp(g, "grasp", r, "handle")) for d in directions for g, r in _pinches(handle_points, d, kin)]
+    labelled = len(candidates)
     for d in directions:
         for top in _protrusions(points, kin, d):
             candidates += [(0, GroundedGrasp(g, "grasp", r, "handle")) for g, r in _pinches(top, d, kin, points)]
@@ -630,6 +638,7 @@ def ground_grasps(points: np.ndarray, kin: KinematicModel, front: np.ndarray | N
     blockers = points if obstacles is None or not len(obstacles) else np.concatenate([points, obstacles])
     sweep = ControllerConfig().pregrasp_distance
 
+    handle_lever = max((kin.radius(g.grasp[:3, 3]) for _, g in candidates if g.kind == "handle"), default=0.0)
     ranked = []  # (sort key, grasp)
     for index, (rank, g) in enumerate(candidates):
         hits, grasp = _least_obstructed_depth(g.grasp, blockers, sweep, closed=g.mode == "hook")
@@ -637,10 +646,13 @@ def ground_grasps(points: np.ndarray, kin: KinematicModel, front: np.ndarray | N
         # pinched toggle) turns inside the fingers, so a small part's push at its end comes first.
         # (Preferring leverage more broadly moved door grasps off their handles.)
         no_leverage = kin.joint_type == "revolute" and kin.radius(grasp[:3, 3]) < 2 * FINGER_PAD_HALF_WIDTH_M
+        # Among what protrudes, a handle is where the leverage is (`SHORT_LEVER_FRACTION`).
+        short_lever = (g.kind == "handle" and index >= labelled
+                       and kin.radius(g.grasp[:3, 3]) < SHORT_LEVER_FRACTION * handle_lever)
         if hits <= COLLISION_TOLERANCE:  # the docstring's order: lift, pinch, leverage, clear path, depth, kind
             jams = path_collisions(grasp, kin, obstacles) > COLLISION_TOLERANCE
             lifts = g.kind == "hook" and _lifts(grasp, kin) and fingertip_collisions(grasp, blockers) <= COLLISION_TOLERANCE
-            key = (0, not lifts, g.kind == "hook", no_leverage, jams, grasp is not g.grasp, rank, index)
+            key = (0, not lifts, g.kind == "hook", no_leverage, jams, grasp is not g.grasp, rank, short_lever, index)
         else:
             key = (1, hits, rank, no_leverage, index)
         ranked.append((key, GroundedGrasp(grasp, g.mode, g.region, g.kind)))

@@ -517,3 +517,17 @@ def test_a_lid_is_lifted_from_under_its_handle_where_the_closed_fingers_fit():
     part, handle, body, kin = _lid_with_handle(wall_x=-0.215)
     g = ground_grasp(part, kin, front=np.array([-1.0, 0.0, 0.0]), obstacles=body, handle_points=handle)
     assert g.kind == "handle" and g.mode == "grasp"
+
+
+def test_of_two_protruding_bars_the_one_with_the_leverage_is_pinched_first():
+    # A washing machine's round window stands out as far as its handle, or farther; the handle is
+    # at the door's edge. Here a bar 6 cm proud 15 cm from the hinge is what protrudes most, and
+    # the 4 cm bar at the free edge (45 cm) is found on the door's rim: the edge bar comes first.
+    panel, bar, feet, kin = door_with_bar()
+    inner = box_surface((-0.08, 0.14, 0.9), (-0.06, 0.16, 1.1), step=0.004)
+    inner_feet = np.concatenate([box_surface((-0.06, 0.145, z - 0.005), (-0.02, 0.155, z + 0.005), 0.003)
+                                 for z in (0.92, 1.08)])
+    part = np.concatenate([panel, bar, feet, inner, inner_feet])
+    ranked = ground_grasps(part, kin, front=np.array([-1.0, 0.0, 0.0]))
+    assert ranked[0].kind == "handle" and abs(ranked[0].grasp[1, 3] - 0.45) < 0.02
+    assert any(abs(g.grasp[1, 3] - 0.15) < 0.02 for g in ranked)  # the inner bar is still offered

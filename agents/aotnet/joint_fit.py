@@ -538,8 +538,8 @@ def fit_joint(part0: Tensor, part1: Tensor, cloud0: Tensor,
 LANDING_RANGE = 0.3
 """`land_motion` searches the motion amount within this fraction of the fitted one, either way."""
 LANDING_CANDIDATES = 31
-"""Amounts `land_motion` tries (2% of the fitted amount apart with LANDING_RANGE = 0.3: the landing peak is about 2 of the
-cloud's spacings wide, 5-10% of a drawer's travel)."""
+"""Amounts `land_motion` tries: 2% of the fitted amount apart with LANDING_RANGE = 0.3 (the landing
+peak is about two of the cloud's spacings wide, 5-10% of a drawer's travel)."""
 LANDING_POINTS = 256
 """The part's final points `land_motion` moves back (a subsample)."""
 

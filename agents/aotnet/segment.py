@@ -14,8 +14,8 @@ dropped: an initial point that the final view cannot see because something now s
 it (a static surface the opened door hides), and a final point that lay behind the initial view's
 surface (the cabinet interior the door revealed). And a point in the other view's free space (in
 front of its surface by more than the local spacing, or on a ray along which it saw nothing) moved,
-even where the changed test missed it
-because another surface lies within its radius: a static point would be seen again where it was.
+even where the changed test missed it because another surface lies within its radius: a static
+point would be seen again where it was.
 One exception remains ambiguous and stays excluded: a part that moves towards the camera hides its
 own initial placement (a drawer's front), so the joint fit matches the part's final points against
 the whole initial cloud (`joint_fit`).

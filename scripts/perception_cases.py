@@ -1,0 +1,105 @@
+"""Per-instance perception against the simulator's ground truth, on env clouds dumped once.
+
+A developer's tool for changing perception: dump the goal clouds of an evaluation's episodes once
+(rendering is the slow part), then re-run `perceive` on them after every change and compare.
+
+    python scripts/perception_cases.py dump --eval results/eval_dev.json --out runs/dev_clouds.pt
+    python scripts/perception_cases.py report --clouds runs/dev_clouds.pt [--only OpenDoor] > runs/dev.txt
+
+`dump` takes the `aotnet` episodes of an `evaluate.py` JSON (task, object, joint, seed; its config
+gives the asset source) and saves each reset's clouds, camera position, joint and part mask.
+`report` prints one line per instance: the joint type right or not, the axis (or direction) error,
+the pivot error, the part's true and found initial points and their IoU; then the totals.
+"""
+
+from __future__ import annotations
+
+import json
+import statistics
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Annotated
+
+import torch
+import tyro
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+
+@dataclass
+class Dump:
+    eval: Path
+    """An `evaluate.py` results JSON whose `aotnet` episodes to dump."""
+    out: Path
+    """The dump (a torch file)."""
+
+
+@dataclass
+class Report:
+    clouds: Path
+    """A dump written by `dump`."""
+    only: str = ""
+    """Only instances whose key (task:object:joint:seed) contains this."""
+
+
+def dump(cfg: Dump) -> None:
+    from tqdm import tqdm
+
+    from agents.evaluation import EnvSettings, make_suite_env
+
+    result = json.loads(cfg.eval.read_text())
+    episodes = [e for e in result["episodes"] if e["policy"] == "aotnet"]
+    if not episodes:
+        raise SystemExit(f"{cfg.eval} has no aotnet episodes")
+    c = result["config"]
+    settings = EnvSettings(asset_source=c["asset_source"], dataset_dir=c.get("dataset_dir"), split=c["split"])
+    envs, rows = {}, []
+    for e in tqdm(episodes, desc="dump"):
+        if e["task"] not in envs:
+            envs[e["task"]] = make_suite_env(e["task"], "raw_jp", settings)
+        env = envs[e["task"]]
+        env.reset(seed=e["seed"], options={"object_id": e["object_id"], "joint": e["joint"], "reconfigure": True})
+        sim = env.unwrapped.sim_env
+        rows.append({"key": f"{e['task']}:{e['object_id']}:{e['joint']}:{e['seed']}",
+                     "initial": torch.as_tensor(sim.cloud_initial).float(), "final": torch.as_tensor(sim.cloud_final).float(),
+                     "eye": torch.as_tensor(sim.camera_eye).float(), "mask": torch.as_tensor(sim.cloud_part_mask[0]).bool(),
+                     "spec": {k: torch.as_tensor(v) for k, v in sim.joint_spec_world().items()}, "success": e["success"]})
+    cfg.out.parent.mkdir(parents=True, exist_ok=True)
+    torch.save(rows, cfg.out)
+    print(f"wrote {len(rows)} instances to {cfg.out}")
+
+
+def report(cfg: Report) -> None:
+    from agents.aotnet.metrics import angle_deg, point_line_distance
+    from agents.aotnet.perceive import load_default_model, perceive
+
+    model = load_default_model()
+    right, axes, pivots, ious = 0, [], [], []
+    rows = [r for r in torch.load(cfg.clouds) if cfg.only in r["key"]]
+    for r in rows:
+        p = perceive(r["initial"], r["final"], model, eye=r["eye"])
+        spec = r["spec"]
+        kind = "revolute" if float(spec["joint_type"][0]) > 0.5 else "prismatic"
+        axis = spec["joint_axis"].float() / spec["joint_axis"].float().norm()
+        ok = p.kinematic.template == kind
+        error = float(angle_deg(p.kinematic.axis[None], axis[None], signed=False)[0])
+        pivot = ""
+        if ok and kind == "revolute":
+            d = float(point_line_distance(p.kinematic.pivot[None], spec["joint_pivot"].float()[None], axis[None])[0])
+            pivots.append(d)
+            pivot = f"pivot {100 * d:5.1f} cm"
+        truth, found = r["mask"], p.moving_mask
+        iou = float((truth & found).sum() / (truth | found).sum().clamp(min=1))
+        right, ious = right + ok, ious + [iou]
+        axes += [error] if ok else []
+        print(f"{r['key']:50s} {'ok ' if ok else 'BAD'} {kind[:3]} axis {error:5.1f} deg {pivot:14s} "
+              f"part {int(truth.sum()):4d} found {int(found.sum()):4d} IoU {iou:.2f} episode {'won' if r['success'] else 'lost'}")
+    if rows:
+        print(f"joint type {right}/{len(rows)}; median axis {statistics.median(axes) if axes else float('nan'):.2f} deg; "
+              f"median pivot {100 * statistics.median(pivots) if pivots else float('nan'):.2f} cm; mean IoU {statistics.mean(ious):.3f}")
+
+
+if __name__ == "__main__":
+    cfg = tyro.cli(Annotated[Dump, tyro.conf.subcommand("dump")] | Annotated[Report, tyro.conf.subcommand("report")])
+    dump(cfg) if isinstance(cfg, Dump) else report(cfg)

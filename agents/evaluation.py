@@ -296,8 +296,16 @@ def perception_errors(env, estimate: dict) -> dict:
     sim = getattr(getattr(env, "unwrapped", env), "sim_env", None)
     if sim is None or not hasattr(sim, "joint_spec_world"):
         return {}
-    gt = sim.joint_spec_world()
-    true_type = "revolute" if gt["joint_type"][0] > 0.5 else "prismatic"
+    out = joint_errors(sim.joint_spec_world(), estimate)
+    if "grasp_position" in estimate:
+        out["grasp_on_part"] = grasp_on_part(sim, estimate["grasp_position"])
+    return out
+
+
+def joint_errors(gt: dict, estimate: dict) -> dict:
+    """`perception_errors`' joint part: the estimate against a ground-truth joint spec `gt`
+    (`joint_spec_world()`: `joint_type` one-hot, `joint_axis` (3,), `joint_pivot` (3,))."""
+    true_type = "revolute" if float(gt["joint_type"][0]) > 0.5 else "prismatic"
     axis = np.asarray(estimate["estimated_axis"], np.float64)
     true_axis = np.asarray(gt["joint_axis"], np.float64)
     true_axis /= np.linalg.norm(true_axis)
@@ -307,8 +315,6 @@ def perception_errors(env, estimate: dict) -> dict:
     if true_type == "revolute":
         d = np.asarray(estimate["estimated_pivot"], np.float64) - np.asarray(gt["joint_pivot"], np.float64)
         out["pivot_error_m"] = round(float(np.linalg.norm(d - (d @ true_axis) * true_axis)), 4)
-    if "grasp_position" in estimate:
-        out["grasp_on_part"] = grasp_on_part(sim, estimate["grasp_position"])
     return out
 
 

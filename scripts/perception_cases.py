@@ -71,30 +71,31 @@ def dump(cfg: Dump) -> None:
 
 
 def report(cfg: Report) -> None:
-    from agents.aotnet.metrics import angle_deg, point_line_distance
     from agents.aotnet.perceive import load_default_model, perceive
+    from agents.evaluation import joint_errors
 
     model = load_default_model()
     right, axes, pivots, ious = 0, [], [], []
     rows = [r for r in torch.load(cfg.clouds) if cfg.only in r["key"]]
     for r in rows:
         p = perceive(r["initial"], r["final"], model, eye=r["eye"])
-        spec = r["spec"]
-        kind = "revolute" if float(spec["joint_type"][0]) > 0.5 else "prismatic"
-        axis = spec["joint_axis"].float() / spec["joint_axis"].float().norm()
-        ok = p.kinematic.template == kind
-        error = float(angle_deg(p.kinematic.axis[None], axis[None], signed=False)[0])
-        pivot = ""
-        if ok and kind == "revolute":
-            d = float(point_line_distance(p.kinematic.pivot[None], spec["joint_pivot"].float()[None], axis[None])[0])
-            pivots.append(d)
-            pivot = f"pivot {100 * d:5.1f} cm"
+        k = p.kinematic
+        # As the AOTNet policy reports it: a slide's "pivot" is the moving part's centroid.
+        pivot = k.pivot if k.pivot is not None else r["initial"][p.moving_mask].mean(0)
+        e = joint_errors(r["spec"], {"estimated_joint_type": k.template, "estimated_axis": k.axis.tolist(),
+                                     "estimated_pivot": pivot.tolist()})
+        ok = e["joint_type_correct"]
+        shown = ""
+        if ok and "pivot_error_m" in e:
+            pivots.append(e["pivot_error_m"])
+            shown = f"pivot {100 * e['pivot_error_m']:5.1f} cm"
         truth, found = r["mask"], p.moving_mask
         iou = float((truth & found).sum() / (truth | found).sum().clamp(min=1))
         right, ious = right + ok, ious + [iou]
-        axes += [error] if ok else []
-        print(f"{r['key']:50s} {'ok ' if ok else 'BAD'} {kind[:3]} axis {error:5.1f} deg {pivot:14s} "
-              f"part {int(truth.sum()):4d} found {int(found.sum()):4d} IoU {iou:.2f} episode {'won' if r['success'] else 'lost'}")
+        axes += [e["axis_error_deg"]] if ok else []
+        print(f"{r['key']:50s} {'ok ' if ok else 'BAD'} {e['true_joint_type'][:3]} axis {e['axis_error_deg']:5.1f} deg "
+              f"{shown:14s} part {int(truth.sum()):4d} found {int(found.sum()):4d} IoU {iou:.2f} "
+              f"episode {'won' if r['success'] else 'lost'}")
     if rows:
         print(f"joint type {right}/{len(rows)}; median axis {statistics.median(axes) if axes else float('nan'):.2f} deg; "
               f"median pivot {100 * statistics.median(pivots) if pivots else float('nan'):.2f} cm; mean IoU {statistics.mean(ious):.3f}")

@@ -112,8 +112,17 @@ def handle_points_world(env, n: int = PART_SAMPLES // 4) -> np.ndarray | None:
     return _sample_on_part(env, mesh, n)
 
 
-def object_points_world(env, n: int = PART_SAMPLES) -> np.ndarray:
-    """(n, 3) points on the object's links other than the moving part, world, current state."""
+OBJECT_SPACING_M = 0.004
+"""The rest of the object is sampled about this far apart (at least `PART_SAMPLES` points, at most
+`OBJECT_MAX_SAMPLES`), so that `COLLISION_TOLERANCE` points are a graze everywhere: at a fixed 16384
+points a cabinet's were 1.5 cm apart, a finger's footprint held about 3 of them, and a pinch whose
+finger ran into the worktop's lip above a drawer's handle counted as free."""
+OBJECT_MAX_SAMPLES = 262144
+
+
+def object_points_world(env, spacing: float = OBJECT_SPACING_M) -> np.ndarray:
+    """(n, 3) points on the object's links other than the moving part, world, current state, about
+    `spacing` m apart (see `OBJECT_SPACING_M`)."""
     import trimesh
     from mani_skill.utils.geometry.trimesh_utils import get_render_shape_meshes, merge_meshes
 
@@ -130,7 +139,9 @@ def object_points_world(env, n: int = PART_SAMPLES) -> np.ndarray:
             meshes.append(mesh)
     if not meshes:
         return np.zeros((0, 3))
-    pts, _ = trimesh.sample.sample_surface(merge_meshes(meshes), n, seed=0)
+    mesh = merge_meshes(meshes)
+    n = int(np.clip(np.ceil(mesh.area / spacing**2), PART_SAMPLES, OBJECT_MAX_SAMPLES))
+    pts, _ = trimesh.sample.sample_surface(mesh, n, seed=0)
     return np.asarray(pts, np.float64)
 
 
@@ -193,6 +204,33 @@ def _gripper_boxes(closed: bool = False) -> list[tuple[np.ndarray, np.ndarray]]:
     return [HAND_BOX_M, (lo, hi), other]
 
 
+class IndexedPoints:
+    """Points (K, 3) with a k-d tree, so that a gripper's collision count reads only those near it:
+    the same count as on the bare array, in a fraction of the time on the oracle's dense samples of a
+    whole cabinet (`OBJECT_SAMPLES`)."""
+
+    def __init__(self, points: np.ndarray):
+        from scipy.spatial import cKDTree
+
+        self.points = np.asarray(points, np.float64).reshape(-1, 3)
+        self._tree = cKDTree(self.points) if len(self.points) else None
+
+    def __len__(self) -> int:
+        return len(self.points)
+
+    def within(self, center: np.ndarray, radius: float) -> np.ndarray:
+        """The points (J, 3) within `radius` of `center` (3,)."""
+        if self._tree is None:
+            return self.points
+        return self.points[self._tree.query_ball_point(center, radius)]
+
+
+def _near(points: np.ndarray | IndexedPoints, center: np.ndarray, radius: float) -> np.ndarray:
+    """Those of `points` that may lie within `radius` of `center`: all of a bare array, the nearby
+    ones of an `IndexedPoints`."""
+    return points.within(center, radius) if isinstance(points, IndexedPoints) else points
+
+
 def _in_grasp_frame(grasp: np.ndarray, points: np.ndarray) -> np.ndarray:
     """Points (K, 3) in the frame of grasp (4, 4): (K, 3)."""
     return (points - grasp[:3, 3]) @ grasp[:3, :3] if len(points) else np.zeros((0, 3))
@@ -208,15 +246,13 @@ def gripper_collisions(grasp: np.ndarray, points: np.ndarray, sweep: float, clos
     from `sweep` m behind the grasp (4, 4) to the grasp, along its approach; a gripper that would go
     below the ground counts as colliding with every point (returns K + 1)."""
     rot, origin = grasp[:3, :3], grasp[:3, 3]
-    local = _in_grasp_frame(grasp, points)
-    hits = 0
-    for lo, hi in _gripper_boxes(closed):
-        lo_swept = lo - np.array([0.0, 0.0, sweep])
-        hits += _count_in_box(local, lo_swept, hi)
-        corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo_swept[2], hi[2])])
-        if (corners @ rot.T + origin)[:, 2].min() < GROUND_Z_M + GROUND_CLEARANCE_M:
-            return len(points) + 1
-    return hits
+    boxes = [(lo - np.array([0.0, 0.0, sweep]), hi) for lo, hi in _gripper_boxes(closed)]
+    corners = np.array([[x, y, z] for lo, hi in boxes for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+    if (corners @ rot.T + origin)[:, 2].min() < GROUND_Z_M + GROUND_CLEARANCE_M:
+        return len(points) + 1
+    # Every box lies within the sphere about the TCP through the farthest corner.
+    local = _in_grasp_frame(grasp, _near(points, origin, float(np.linalg.norm(corners, axis=1).max())))
+    return sum(_count_in_box(local, lo, hi) for lo, hi in boxes)
 
 
 FINGER_TIP_M = 0.009
@@ -226,9 +262,10 @@ FINGER_TIP_M = 0.009
 def fingertip_collisions(grasp: np.ndarray, points: np.ndarray) -> int:
     """How many of `points` (K, 3) the closed fingers at `grasp` (4, 4) overlap, their tips included
     (where a hook's fingers must find free space under a grip)."""
-    local = _in_grasp_frame(grasp, points)
-    tip = np.array([0.0, 0.0, FINGER_TIP_M])
     _hand, *fingers = _gripper_boxes(closed=True)
+    tip = np.array([0.0, 0.0, FINGER_TIP_M])
+    reach = max(np.linalg.norm(np.maximum(np.abs(lo), np.abs(hi + tip))) for lo, hi in fingers)
+    local = _in_grasp_frame(grasp, _near(points, grasp[:3, 3], float(reach)))
     return sum(_count_in_box(local, lo, hi + tip) for lo, hi in fingers)
 
 
@@ -635,7 +672,8 @@ def ground_grasps(points: np.ndarray, kin: KinematicModel, front: np.ndarray | N
     if kin.joint_type == "revolute" and np.ptp(points, axis=0).max() <= MAX_PINCH_WIDTH_M:
         candidates += [(2, GroundedGrasp(g, "hook", r, "push")) for d in directions for g, r in _hooks(points, d, kin, points)]
     candidates += [(3, _edge_grasp(points, kin, directions[0]))]
-    blockers = points if obstacles is None or not len(obstacles) else np.concatenate([points, obstacles])
+    blockers = IndexedPoints(points if obstacles is None or not len(obstacles) else np.concatenate([points, obstacles]))
+    obstacles = IndexedPoints(obstacles) if obstacles is not None and len(obstacles) else None
     sweep = ControllerConfig().pregrasp_distance
 
     handle_lever = max((kin.radius(g.grasp[:3, 3]) for _, g in candidates if g.kind == "handle"), default=0.0)

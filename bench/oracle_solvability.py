@@ -23,6 +23,7 @@ import tyro
 from tqdm import tqdm
 
 from aot_envs import make_any_part_env
+from aot_envs.tasks import ALL_TASKS
 from agents.oracle import run_episode
 from agents.provenance import run_record
 
@@ -37,6 +38,9 @@ class Args:
     """Episodes per instance (seeds 0..seeds-1)."""
     limit_per_task: int = 0
     """Run at most this many instances per task (0 = all)."""
+    tasks: tuple[str, ...] = ()
+    """Run only these tasks (e.g. `--tasks ToggleSwitch TurnFaucet`; default: all). A partial run does
+    not judge the per-task target: write it somewhere other than the default `--out`."""
     workers: int = 2
     """Processes running episodes in parallel (each episode resets its instance with its seed, so the
     results do not depend on this)."""
@@ -71,7 +75,8 @@ def run_source(source: str, args: Args) -> dict:
         _ENVS[source, args.dataset_dir] = env  # the episodes run in this process, in this env
     per_task = defaultdict(list)
     for inst in instances:
-        per_task[inst.task].append(inst)
+        if not args.tasks or inst.task in args.tasks:
+            per_task[inst.task].append(inst)
     jobs = [(source, args.dataset_dir, task, inst.object_id, inst.joint, inst.key, seed)
             for task, insts in sorted(per_task.items()) for inst in insts[: args.limit_per_task or None]
             for seed in range(args.seeds)]
@@ -98,6 +103,9 @@ def run_source(source: str, args: Args) -> dict:
 def main(args: Args) -> dict:
     if args.workers < 1:
         raise ValueError(f"--workers must be at least 1, got {args.workers}")
+    unknown = sorted(set(args.tasks) - {t.name for t in ALL_TASKS})
+    if unknown:
+        raise ValueError(f"unknown --tasks {unknown}; valid: {sorted(t.name for t in ALL_TASKS)}")
     t0 = time.perf_counter()
     config = {k: str(v) if isinstance(v, Path) else v for k, v in asdict(args).items()}
     result = dict(config=config, meta={})  # meta is filled in at the end (its wall time); listed first

@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 
 from agents.controller import MAX_SAG_LEAD_RAD, InteractionController, KinematicModel, rotation_about
-from agents.oracle import (COLLISION_TOLERANCE, DISTINCT_GRASP_M, TURNED_CLOSINGS, _grasp_pose, _grip_continues_past_fingers,
+from agents.oracle import (COLLISION_TOLERANCE, DISTINCT_GRASP_M, TURNED_CLOSINGS, IndexedPoints, _grasp_pose,
+                           _grip_continues_past_fingers, fingertip_collisions,
                            _hooks, _pieces, _turned_about_approach, gripper_collisions,
                            ground_grasp, ground_grasps, path_collisions)
 
@@ -50,6 +51,25 @@ def test_gripper_collisions_counts_swept_points_and_the_ground():
     low[2, 3] = 0.05
     points = np.array([[5.0, 5.0, 5.0]])
     assert gripper_collisions(low, points, sweep=0.1) == len(points) + 1
+
+
+def test_indexed_points_give_the_same_collision_counts_as_the_bare_array():
+    # The k-d tree only skips points no gripper box can reach: over random poses around a dense
+    # cloud, open and closed, swept and not, every count matches the brute-force one.
+    rng = np.random.default_rng(0)
+    points = rng.uniform((-0.3, -0.3, 0.2), (0.3, 0.3, 0.8), size=(20000, 3))
+    indexed = IndexedPoints(points)
+    counts = []
+    for _ in range(40):
+        grasp = np.eye(4)
+        grasp[:3, :3] = rotation_about(rng.normal(size=3), rng.uniform(0, np.pi))
+        grasp[:3, 3] = rng.uniform((-0.2, -0.2, 0.4), (0.2, 0.2, 0.6))
+        for sweep, closed in ((0.1, False), (0.0, True)):
+            bare = gripper_collisions(grasp, points, sweep, closed)
+            assert gripper_collisions(grasp, indexed, sweep, closed) == bare
+            counts.append(bare)
+        assert fingertip_collisions(grasp, indexed) == fingertip_collisions(grasp, points)
+    assert max(counts) > 100 and len(set(counts)) > 10  # the poses do hit the points, variously
 
 
 def test_closed_fingers_are_mirror_images_that_meet_at_the_tcp():

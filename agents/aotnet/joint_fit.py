@@ -50,7 +50,7 @@ from torch import Tensor
 from agents.aotnet.data import axis_angle_matrix
 from agents.aotnet.encoder import subsample
 from agents.aotnet.model import rms_radius
-from agents.aotnet.segment import distinct_points, view_coordinates
+from agents.aotnet.segment import distinct_points, median_kth_distance, view_coordinates
 
 TRIM = 0.3
 """Fraction of worst-matched points the forward Chamfer ignores (segmentation errors, occlusion)."""
@@ -279,13 +279,6 @@ HIDDEN_FIT_TARGET_POINTS = 1024
 """Points of the initial cloud that make its depth map (`ViewDepth`)."""
 
 
-def _median_kth_spacing(points: Tensor, k: int) -> float:
-    """The median over points (P, D) of the distance to their k-th nearest point, themselves first
-    (a k-d tree: exact, and ~4x faster than the (P, P) distances at P = 1024)."""
-    x = points.double().numpy()
-    return float(torch.as_tensor(cKDTree(x).query(x, k=k)[0].reshape(len(x), -1)[:, -1]).median())
-
-
 @dataclass
 class ViewDepth:
     """The surface a camera saw, as a depth map over perspective ray coordinates (`segment.view_coordinates`):
@@ -317,9 +310,8 @@ class ViewDepth:
         forward = surface.mean(0) - eye
         forward = forward / forward.norm().clamp_min(1e-9)
         rays, depth = view_coordinates(surface, eye, forward)
-        k = min(k + 1, len(surface))
-        tolerance = ray_factor * _median_kth_spacing(rays, k)
-        depth_tol = _median_kth_spacing(surface, k)
+        tolerance = ray_factor * median_kth_distance(rays, k + 1)  # (k + 1: the point itself comes first)
+        depth_tol = median_kth_distance(surface, k + 1)
         cell = max(tolerance / 2, 1e-6)
         origin = rays.min(0).values - 2 * tolerance
         size = ((rays.max(0).values + 2 * tolerance - origin) / cell).ceil().long() + 1

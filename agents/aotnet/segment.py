@@ -64,6 +64,15 @@ def _self_knn(cloud: Tensor, k: int) -> tuple[Tensor, Tensor]:
     return torch.as_tensor(dist, dtype=cloud.dtype), torch.as_tensor(index, dtype=torch.long)
 
 
+def median_kth_distance(points: Tensor, k: int) -> float:
+    """The median over points (P, D) of the distance to their k-th nearest point, themselves first
+    (k capped at P): the cloud's sampling resolution (a k-d tree: exact, and several times faster
+    than the (P, P) distances)."""
+    x = points.double().numpy()
+    k = min(k, len(x))
+    return float(torch.as_tensor(cKDTree(x).query(x, k=k)[0].reshape(len(x), -1)[:, -1]).median())
+
+
 def distinct_points(points: Tensor) -> tuple[Tensor, Tensor]:
     """(distinct (D, 3), inverse (N,)): the distinct rows of points (N, 3) in the order they first
     occur (so a cloud without repeats comes back as it is), and each row's index among them.
@@ -119,10 +128,8 @@ def surface_gap(points: Tensor, other: Tensor, eye: Tensor, k: int = 4, ray_fact
     forward = forward / forward.norm().clamp_min(1e-9)
     ray_p, depth_p = view_coordinates(points, eye, forward)
     ray_o, depth_o = view_coordinates(other, eye, forward)
-    rays_o = ray_o.double().numpy()
-    tree_o = cKDTree(rays_o)  # k-d trees: exact, and ~7x faster than (N, M) distance matrices
-    kth = tree_o.query(rays_o, k=min(k + 1, len(other)))[0].reshape(len(other), -1)[:, -1]
-    spacing = float(torch.as_tensor(kth).median())
+    spacing = median_kth_distance(ray_o, k + 1)  # (k + 1: the point itself comes first)
+    tree_o = cKDTree(ray_o.double().numpy())  # k-d trees: exact, and ~7x faster than (N, M) distance matrices
     pairs = cKDTree(ray_p.double().numpy()).sparse_distance_matrix(tree_o, ray_factor * spacing, output_type="ndarray")
     i, j = (torch.as_tensor(pairs[c].astype("int64")) for c in ("i", "j"))
     surface = torch.full((len(points),), float("inf"), dtype=depth_o.dtype)

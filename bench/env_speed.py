@@ -31,6 +31,7 @@ import tyro
 
 import aot_envs  # noqa: F401
 import mani_skill.envs  # noqa: F401  (registers PushCube-v1)
+from agents.provenance import run_record
 from aot_envs.assets.sources import DEV_DATASET_DIR as DEV
 
 
@@ -124,6 +125,7 @@ def step_summary(rates: dict, ref: dict | None) -> dict:
 
 
 def main(args: Args) -> dict:
+    started = time.perf_counter()
     src = source_kwargs(args.source)
     result = dict(config={k: str(v) if isinstance(v, Path) else v for k, v in asdict(args).items()},
                   source=src, machine=dict(platform=platform.platform(), cpus=os.cpu_count()),
@@ -178,6 +180,7 @@ def main(args: Args) -> dict:
         print("memory", result["memory"])
         raw_env.close()
     result["rss_mb_end"] = rss_mb()
+    result["meta"] = run_record(time.perf_counter() - started)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(result, indent=2))
     print(f"wrote {args.out}")

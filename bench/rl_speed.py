@@ -26,6 +26,7 @@ import torch
 from tensordict import TensorDict
 from torch import nn
 
+from agents.provenance import run_record
 from agents.rl.config import NetworkConfig, OptimConfig, TrainConfig
 from agents.rl.factories import make_actor_critic_from_specs, make_loss, make_optimizer, make_replay_buffer
 from agents.rl.trainer import gradient_step
@@ -144,6 +145,7 @@ def torchrl_step_fns(algo: str, data: TensorDict):
 
 
 def main() -> dict:
+    started = time.perf_counter()
     threads = THREADS
     torch.set_num_threads(threads)
     data = transitions(20_000)
@@ -171,6 +173,7 @@ def main() -> dict:
                        "machine": platform.processor() or platform.machine(),
                        "cpus_available": len(os.sched_getaffinity(0)), "load_avg_1min_before": load_before,
                        "load_avg_1min_after": os.getloadavg()[0]}
+    result["meta"] = run_record(time.perf_counter() - started)
     OUT.parent.mkdir(parents=True, exist_ok=True)
     OUT.write_text(json.dumps(result, indent=2))
     print(json.dumps(result, indent=2))

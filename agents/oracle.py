@@ -207,7 +207,7 @@ def _gripper_boxes(closed: bool = False) -> list[tuple[np.ndarray, np.ndarray]]:
 class IndexedPoints:
     """Points (K, 3) with a k-d tree, so that a gripper's collision count reads only those near it:
     the same count as on the bare array, in a fraction of the time on the oracle's dense samples of a
-    whole cabinet (`OBJECT_SAMPLES`)."""
+    whole cabinet (`OBJECT_SPACING_M`)."""
 
     def __init__(self, points: np.ndarray):
         from scipy.spatial import cKDTree

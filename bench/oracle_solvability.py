@@ -1,6 +1,7 @@
 """The oracle over every instance: procedural test set (per task) and the dev objects.
 
     python bench/oracle_solvability.py [--sources procedural partnet] [--seeds 1] [--limit-per-task 0] [--workers 2]
+    python bench/oracle_solvability.py --plot-only    # re-draw results/oracle_solvability.png from the JSON
 
 With 2 workers (the default) the 534 episodes take about 7-9 minutes on 2 cores (about 22
 in one process, measured beside another run).
@@ -45,6 +46,9 @@ class Args:
     """Processes running episodes in parallel (each episode resets its instance with its seed, so the
     results do not depend on this)."""
     out: Path = Path("results/oracle_solvability.json")
+    """The JSON; its plot goes beside it (`.png`)."""
+    plot_only: bool = False
+    """Only re-draw the plot from an existing `--out` JSON (no episodes run)."""
 
 
 _ENVS: dict = {}
@@ -100,7 +104,50 @@ def run_source(source: str, args: Args) -> dict:
                 n_episodes=len(episodes))
 
 
+def render_plot(result: dict, out: Path) -> None:
+    """Per-task success of each source in `result` (this script's JSON) as bars, with the targets
+    (95% per procedural task, 80% of the dev objects overall): `out` (a PNG)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    sources = [src for src in ("procedural", "partnet") if "tasks" in result.get(src, {})]
+    tasks = sorted({t for src in sources for t in result[src]["tasks"]})
+    x, width = np.arange(len(tasks)), 0.8 / max(1, len(sources))
+    fig, ax = plt.subplots(figsize=(max(6, 0.6 * len(tasks) + 2), 4.5))
+    for k, src in enumerate(sources):
+        per_task = result[src]["tasks"]
+        rates = [100 * per_task[t]["rate"] if t in per_task else np.nan for t in tasks]
+        bars = ax.bar(x + k * width - 0.4 + width / 2, rates, width,
+                      label=f"{src}: {100 * result[src]['overall_rate']:.1f}% of {result[src]['n_episodes']}")
+        for bar, t in zip(bars, tasks):
+            if t in per_task:
+                ax.annotate(f"{per_task[t]['successes']}/{per_task[t]['episodes']}", (bar.get_x() + bar.get_width() / 2, 1),
+                            ha="center", va="bottom", rotation=90, fontsize=6, color="white")
+    ax.axhline(95, color="black", lw=0.7, ls="--", label="target: 95% per procedural task")
+    ax.axhline(80, color="grey", lw=0.7, ls=":", label="target: 80% of the dev objects")
+    ax.set_xticks(x, tasks, rotation=45, ha="right", fontsize=8)
+    ax.set_ylabel("oracle success %")
+    ax.set_ylim(0, 120)  # room for the legend above the bars
+    ax.set_yticks(range(0, 101, 20))
+    ax.legend(fontsize=7, loc="upper center", ncols=4)
+    meta = result.get("meta", {})
+    ax.set_title(f"Oracle solvability per task (git {str(meta.get('git_commit', '?'))[:7]}, {meta.get('date', '?')[:10]})", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(out, dpi=120)
+    plt.close(fig)
+
+
 def main(args: Args) -> dict:
+    if args.plot_only:
+        if not args.out.exists():
+            raise FileNotFoundError(f"--plot-only needs an existing {args.out}; run without it first")
+        result = json.loads(args.out.read_text())
+        render_plot(result, args.out.with_suffix(".png"))
+        print(f"wrote {args.out.with_suffix('.png')}")
+        return result
     if args.workers < 1:
         raise ValueError(f"--workers must be at least 1, got {args.workers}")
     unknown = sorted(set(args.tasks) - {t.name for t in ALL_TASKS})
@@ -122,7 +169,8 @@ def main(args: Args) -> dict:
     result["meta"] = run_record(time.perf_counter() - t0)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(result, indent=2))
-    print(f"wrote {args.out}")
+    render_plot(result, args.out.with_suffix(".png"))
+    print(f"wrote {args.out} and its plot beside it")
     return result
 
 

@@ -69,6 +69,7 @@ FIXED_BY_A_RULE = {
     "proc_Bucket_100021:joint_0": "hook",  # closed fingers checked closed on both sides: a hook at the handle's end is free
     "proc_Switch_100006:joint_0": "push",  # a push with leverage beats a hub pinch without
     "proc_Safe_100022:joint_0": "handle",  # a top too wide in one piece is searched in a shallower band
+    "proc_StorageFurniture_100004:joint_1": "handle",  # obstacles sampled 4 mm apart: the worktop's lip above the handle counts
 }
 
 

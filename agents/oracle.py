@@ -593,9 +593,10 @@ def ground_grasp(points: np.ndarray, kin: KinematicModel, front: np.ndarray | No
 
 
 SHORT_LEVER_FRACTION = 0.75
-"""A pinch of a protrusion with less than this fraction of the best protrusion pinch's leverage (its
-distance from a revolute axis) comes after the others of its kind, depth and path: a washing
-machine's round door window stands out as far as its handle, but the handle is at the door's edge.
+"""A pinch of a protrusion with less than this fraction of the best handle pinch's leverage (its
+distance from a revolute axis; labelled handles and protrusions alike) comes after the others of
+its kind, depth and path: a washing machine's round door window stands out as far as its handle,
+but the handle is at the door's edge.
 Pinches along one handle bar have near-equal leverage, so this leaves them in their order."""
 
 DISTINCT_GRASP_M = 0.03

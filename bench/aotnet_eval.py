@@ -33,7 +33,7 @@ from agents.aotnet import aot_adapter as aot  # noqa: E402
 from agents.aotnet import data as synth  # noqa: E402
 from agents.aotnet.encoder import EncoderConfig  # noqa: E402
 from agents.aotnet.losses import geometric_loss, kinematic_loss  # noqa: E402
-from agents.aotnet.metrics import angle_deg, geometric_metrics, kinematic_metrics, point_line_distance  # noqa: E402
+from agents.aotnet.metrics import angle_deg, geometric_metrics, kinematic_metrics, mask_iou, point_line_distance  # noqa: E402
 from agents.aotnet.model import build  # noqa: E402
 from agents.aotnet.perceive import PERCEPTION_THREADS, WEIGHTS_DIR, load_default_model, perceive  # noqa: E402
 from agents.aotnet.refine import refine, refine_joint  # noqa: E402
@@ -352,7 +352,7 @@ def _episode(env, models, cfg: EvalConfig, obs: dict, info: dict) -> dict:
         row["grasp_on_part"] = grasp_on_part(env, agent.controller.grasp[:3, 3])
     if hasattr(env, "cloud_part_mask") and p.moving_mask is not None:
         truth = torch.as_tensor(env.cloud_part_mask[0], dtype=torch.bool)
-        row["segmentation_iou"] = float((truth & p.moving_mask).sum() / (truth | p.moving_mask).sum().clamp(min=1))
+        row["segmentation_iou"] = mask_iou(truth, p.moving_mask)
     return row
 
 

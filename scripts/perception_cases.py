@@ -71,6 +71,7 @@ def dump(cfg: Dump) -> None:
 
 
 def report(cfg: Report) -> None:
+    from agents.aotnet.metrics import mask_iou
     from agents.aotnet.perceive import load_default_model, perceive
     from agents.evaluation import joint_errors
 
@@ -90,7 +91,7 @@ def report(cfg: Report) -> None:
             pivots.append(e["pivot_error_m"])
             shown = f"pivot {100 * e['pivot_error_m']:5.1f} cm"
         truth, found = r["mask"], p.moving_mask
-        iou = float((truth & found).sum() / (truth | found).sum().clamp(min=1))
+        iou = mask_iou(truth, found)
         right, ious = right + ok, ious + [iou]
         axes += [e["axis_error_deg"]] if ok else []
         print(f"{r['key']:50s} {'ok ' if ok else 'BAD'} {e['true_joint_type'][:3]} axis {e['axis_error_deg']:5.1f} deg "

@@ -17,6 +17,11 @@ def angle_deg(a: Tensor, b: Tensor, signed: bool = True) -> Tensor:
     return torch.rad2deg(torch.acos(c.clamp(-1.0, 1.0)))
 
 
+def mask_iou(truth: Tensor, found: Tensor) -> float:
+    """Intersection over union of two (N,) bool masks of one cloud (0 where both are empty)."""
+    return float((truth & found).sum() / (truth | found).sum().clamp(min=1))
+
+
 def point_line_distance(p: Tensor, origin: Tensor, direction: Tensor) -> Tensor:
     """Distance of points p (N, 3) to the lines through origin (N, 3) along unit direction (N, 3)."""
     d = p - origin

@@ -64,13 +64,14 @@ def _self_knn(cloud: Tensor, k: int) -> tuple[Tensor, Tensor]:
     return torch.as_tensor(dist, dtype=cloud.dtype), torch.as_tensor(index, dtype=torch.long)
 
 
-def median_kth_distance(points: Tensor, k: int) -> float:
+def median_kth_distance(points: Tensor, k: int, tree: cKDTree | None = None) -> float:
     """The median over points (P, D) of the distance to their k-th nearest point, themselves first
     (k capped at P): the cloud's sampling resolution (a k-d tree: exact, and several times faster
-    than the (P, P) distances)."""
+    than the (P, P) distances). `tree`: the points' k-d tree, where the caller has one."""
     x = points.double().numpy()
     k = min(k, len(x))
-    return float(torch.as_tensor(cKDTree(x).query(x, k=k)[0].reshape(len(x), -1)[:, -1]).median())
+    tree = cKDTree(x) if tree is None else tree
+    return float(torch.as_tensor(tree.query(x, k=k)[0].reshape(len(x), -1)[:, -1]).median())
 
 
 def distinct_points(points: Tensor) -> tuple[Tensor, Tensor]:
@@ -128,8 +129,8 @@ def surface_gap(points: Tensor, other: Tensor, eye: Tensor, k: int = 4, ray_fact
     forward = forward / forward.norm().clamp_min(1e-9)
     ray_p, depth_p = view_coordinates(points, eye, forward)
     ray_o, depth_o = view_coordinates(other, eye, forward)
-    spacing = median_kth_distance(ray_o, k + 1)  # (k + 1: the point itself comes first)
     tree_o = cKDTree(ray_o.double().numpy())  # k-d trees: exact, and ~7x faster than (N, M) distance matrices
+    spacing = median_kth_distance(ray_o, k + 1, tree_o)  # (k + 1: the point itself comes first)
     pairs = cKDTree(ray_p.double().numpy()).sparse_distance_matrix(tree_o, ray_factor * spacing, output_type="ndarray")
     i, j = (torch.as_tensor(pairs[c].astype("int64")) for c in ("i", "j"))
     surface = torch.full((len(points),), float("inf"), dtype=depth_o.dtype)

@@ -25,7 +25,7 @@ from mani_skill.utils.structs import Articulation, Link, Pose
 
 from aot_envs import EPISODE_STEPS
 from aot_envs.assets.instance import Instance
-from aot_envs.assets import loading
+from aot_envs.assets import joint_hold, loading
 from aot_envs.camera import CameraSpec, add_depth_noise, camera_points_to_world, crop_and_resample, sample_camera_eye
 from aot_envs.gripper import AOTFloatingPandaGripper
 from aot_envs.observations import JOINT_TYPES, check_obs_mode
@@ -263,6 +263,8 @@ class AOTEnv(BaseEnv):
         self._target_index = self.loaded.joint_index
         self.joint_type = self.instance.joint_kind
         self._part_ids = np.array([self.target_link._objs[0].entity.per_scene_id])
+        self._hold = joint_hold.for_object(self.loaded, gpu=self.gpu_sim_enabled)
+        """Static friction that keeps a part gravity would open where it is left (None: not needed)."""
         self._part_points_local_np = self._sample_part_points(NUM_PART_POINTS)
         """(NUM_PART_POINTS, 3) points on the moving part, link frame (also as the tensor below)."""
         self._part_points_local = torch.as_tensor(self._part_points_local_np, dtype=torch.float32, device=self.device)
@@ -393,6 +395,8 @@ class AOTEnv(BaseEnv):
     def set_open_fraction(self, fraction: float):
         """Set the target joint to a fraction of its range (0 = closed, 1 = fully open); velocities zeroed."""
         loading.set_open_fraction(self.loaded, fraction)
+        if self._hold is not None:
+            self._hold.reset()
 
     def _render_goal_clouds(self, rng: np.random.RandomState):
         """Place the camera, render the object at 0% then at 100% of the target joint, restore 0%."""
@@ -523,6 +527,10 @@ class AOTEnv(BaseEnv):
             if total > threshold:
                 return True
         return False
+
+    def _before_control_step(self):
+        if self._hold is not None:
+            self._hold.update()
 
     def _after_control_step(self):
         self._finger_contact, on_part, hand = self._contacts()

@@ -237,3 +237,91 @@ def test_invalid_urdf_inertia_is_recomputed(scene, tmp_path):
     (inst,) = index.instances
     with pytest.warns(UserWarning, match="invalid <inertial>"):
         assert check_moves(scene, inst, cache=tmp_path / "cache") is None
+
+
+# ------------------------------------------------------------------------------------ joint hold
+
+
+def _procedural(key: str):
+    try:
+        from aot_envs.assets.sources import list_instances
+
+        return next(i for i in list_instances(source="procedural", split="test") if i.key == key)
+    except (ImportError, StopIteration) as e:
+        pytest.skip(f"procedural instance {key} not available ({e})")
+
+
+GRAVITY_OPENS = "proc_Window_100003:joint_0"  # a tilt sash whose closed pose leans out: it fell 10% open
+GRAVITY_CLOSES = "proc_Window_100006:joint_0"  # a sash that slides up
+NEUTRAL = "proc_Window_100004:joint_0"  # a casement on a vertical hinge
+
+
+def settle(scene, obj, hold, seconds: float, substeps: int = 5) -> float:
+    """Step untouched, updating the hold once per `substeps` (a control step); the open fraction after."""
+    for step in range(int(seconds * SIM_FREQ)):
+        if hold is not None and step % substeps == 0:
+            hold.update()
+        scene.step()
+    return float(loading.open_fraction(obj)[0])
+
+
+def test_gravity_load_at_rest_and_which_joints_get_a_hold(scene):
+    from aot_envs.assets import joint_hold
+
+    for key, sign in ((GRAVITY_OPENS, 1), (GRAVITY_CLOSES, -1), (NEUTRAL, 0)):
+        obj = loading.load_articulation(scene, _procedural(key), name=f"load-{key}")
+        try:
+            load = joint_hold.rest_gravity_load(obj)
+            if sign == 0:
+                assert abs(load) < 1e-3
+            else:
+                assert np.sign(load) == sign and abs(load) > 0.1, (key, load)
+            hold = joint_hold.for_object(obj)
+            assert (hold is not None) == (sign > 0)
+            if hold is not None:
+                assert hold.effort == pytest.approx(loading.PhysicsConfig().hold_margin * load, rel=1e-6)
+            assert joint_hold.for_object(obj, gpu=True) is None
+        finally:
+            loading.unload_articulation(scene, obj)
+
+
+def test_hold_keeps_a_part_gravity_would_open_and_slips_under_more_than_its_effort(scene):
+    from aot_envs.assets import joint_hold
+
+    obj = loading.load_articulation(scene, _procedural(GRAVITY_OPENS), name="hold")
+    try:
+        free = settle(scene, obj, None, seconds=2.0)
+        assert free > 0.03  # the defect: untouched, the sash tilts open
+        loading.set_open_fraction(obj, 0.0)
+        hold = joint_hold.for_object(obj)
+        held = settle(scene, obj, hold, seconds=2.0)
+        assert held < hold.slip / obj.range  # stretched less than the spring's slip, and no creep
+        assert settle(scene, obj, hold, seconds=1.0) == pytest.approx(held, abs=1e-4)
+        # A hold weaker than gravity's load slips: the anchor drags along.
+        loading.set_open_fraction(obj, 0.0)
+        weak = joint_hold.JointHold(obj, effort=0.5 * joint_hold.rest_gravity_load(obj), slip=hold.slip)
+        weak.reset()
+        assert settle(scene, obj, weak, seconds=2.0) > 0.03
+    finally:
+        loading.release_drive(obj)
+        loading.unload_articulation(scene, obj)
+
+
+def test_held_part_yields_to_a_pull_and_stays_where_it_is_left(scene):
+    from aot_envs.assets import joint_hold
+
+    obj = loading.load_articulation(scene, _procedural(GRAVITY_OPENS), name="pull")
+    try:
+        hold = joint_hold.for_object(obj)
+        for _ in range(3):  # a gripper's pull, one control step at a time
+            hold.update()
+            push(scene, obj, force_n=30.0, seconds=0.05)
+        pulled = float(loading.open_fraction(obj)[0])
+        assert pulled > 0.2
+        # Let go: it coasts a little, then stops (without the hold it swings back past 0%).
+        left = settle(scene, obj, hold, seconds=1.0)
+        assert abs(left - pulled) < 0.1
+        assert settle(scene, obj, hold, seconds=0.5) == pytest.approx(left, abs=1e-3)
+    finally:
+        loading.release_drive(obj)
+        loading.unload_articulation(scene, obj)

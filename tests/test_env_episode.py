@@ -182,6 +182,24 @@ def test_flung_open_part_is_not_a_success(raw_env):
     assert bool(info["opened"][0]) and not bool(info["controlled"][0]) and not bool(info["success"][0])
 
 
+def test_a_part_gravity_would_open_stays_shut_untouched(source):
+    # A tilt sash whose closed pose leans out fell 10% open in 3 s before the env held it
+    # (`aot_envs.assets.joint_hold`; `bench/untouched_drift.py` runs every instance).
+    if source["asset_source"] != "procedural":
+        pytest.skip("needs the procedural window")
+    env = gym.make("AOT/OpenWindow-v0", obs_mode="raw", **source)
+    try:
+        _, info = env.reset(seed=0, options={"object_id": "proc_Window_100003", "joint": "joint_0"})
+        assert env.unwrapped.sim_env._hold is not None
+        still = np.zeros(env.action_space.shape, np.float32)
+        still[6] = 1.0
+        for _ in range(40):
+            _, _, _, _, info = env.step(still)
+        assert float(info["open_fraction"]) < 0.01
+    finally:
+        env.close()
+
+
 def test_fingers_closed_on_each_other_do_not_read_as_contact(raw_env):
     # The gripper starts away from the object; closed, its fingers press on each other, which is
     # no contact with the world (a hook that lost the part must not read as holding it).

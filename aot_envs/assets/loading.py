@@ -17,10 +17,10 @@ then makes the object something a gripper can actually move:
 - **Joints.** As in ManiSkill's TurnFaucet task (`set_friction`, `set_drive_properties(0, damping)`),
   the target joint gets a small friction and a passive damping (no stiffness), so that it stays
   where it is left, does not swing open from a light touch, and moves under a gripper's ~30 N pull.
-  Not every part stays: PhysX joint friction scales with the joint's load, and damping only slows a
-  fall, so a part whose 0% is not at rest under gravity drifts (`bench/untouched_drift.py`: 7 of the
-  514 procedural test instances, all windows, open 4-10% in 3 s untouched; the dev bucket 100448's
-  upright handle falls to 47%).
+  PhysX joint friction scales with the joint's load, and damping only slows a fall, so a part whose
+  0% is not at rest under gravity would drift open (7 of the 514 procedural test instances, all
+  windows, opened 4-10% in 3 s untouched; the dev bucket 100448's upright handle fell to 47%). The
+  env adds a static hold to such joints (`aot_envs.assets.joint_hold`).
   The other movable joints are frozen as `fixed` at their modelled pose (value 0) by default, so
   only the target part moves; with `freeze_other_joints=False` they stay movable, with more
   friction and damping (also as TurnFaucet does for its non-target joints).
@@ -89,6 +89,14 @@ class PhysicsConfig:
     """Joint friction of non-target joints when they are not frozen."""
     other_damping: float = 5.0
     """Passive damping of non-target joints when they are not frozen (SI units as above)."""
+    hold_margin: float = 2.0
+    """The target joint's static hold resists this times its gravity load at rest (`joint_hold`)."""
+    hold_max_force_n: float = 10.0
+    """Cap on that hold: this force at the part (prismatic) or at its reach from the axis (revolute)."""
+    hold_min_load: float = 1e-3
+    """Gravity loads at rest under this (N or N m) get no hold: the part is at rest already."""
+    hold_slip_fraction: float = 0.005
+    """Stretch of the hold's spring at full effort, as a fraction of the joint's range."""
     static_friction: float = 1.0
     """Surface friction of the object's shapes, as ManiSkill's PartNet-Mobility builder sets."""
     dynamic_friction: float = 1.0

@@ -3,7 +3,8 @@
     python bench/untouched_drift.py [--sources procedural partnet] [--steps 60] [--threshold 0.02]
 
 Issue 4 asks that the target joint start at 0% and that the part stay where it is left (the target
-joint's friction and damping, `aot_envs.assets.loading.PhysicsConfig`). Every instance is reset
+joint's friction and damping, `aot_envs.assets.loading.PhysicsConfig`, and the static hold of a part
+that gravity would open, `aot_envs.assets.joint_hold`). Every instance is reset
 and stepped `steps` times with the gripper holding still where it starts (away from the object);
 the largest open fraction reached is recorded. A part that opens by itself more than `threshold`
 (a bucket handle that starts upright and falls, a window that tilts open) is a defect of the
@@ -23,6 +24,7 @@ import numpy as np
 import tyro
 from tqdm import tqdm
 
+from agents.provenance import run_record
 from aot_envs import make_any_part_env
 from aot_envs.assets.sources import DEV_DATASET_DIR as DEV
 
@@ -70,7 +72,7 @@ def main(args: Args) -> None:
               f"{args.threshold:.0%} in {args.steps} untouched steps")
         for r in out[source]["drifting_instances"]:
             print(f"  {r['key']:40s} {r['category']:16s} {r['max_open_fraction']:.3f}")
-    out["wall_s"] = round(time.perf_counter() - t0, 1)
+    out["meta"] = run_record(time.perf_counter() - t0)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(out, indent=1))
     print(f"wrote {args.out}")

@@ -392,6 +392,12 @@ class AOTEnv(BaseEnv):
         gap = self._part_points_local_np - tcp_local
         return torch.from_numpy(np.sqrt(np.einsum("ij,ij->i", gap, gap).min(keepdims=True)).astype(np.float32))
 
+    @property
+    def hold_effort(self) -> float:
+        """The target joint's static hold (`aot_envs.assets.joint_hold`): the load it resists without
+        slipping, N (prismatic) or N m (revolute); 0 where gravity does not open the part."""
+        return 0.0 if self._hold is None else self._hold.effort
+
     def set_open_fraction(self, fraction: float):
         """Set the target joint to a fraction of its range (0 = closed, 1 = fully open); velocities zeroed."""
         loading.set_open_fraction(self.loaded, fraction)

@@ -6,7 +6,8 @@ Issue 4 asks that the target joint start at 0% and that the part stay where it i
 joint's friction and damping, `aot_envs.assets.loading.PhysicsConfig`, and the static hold of a part
 that gravity would open, `aot_envs.assets.joint_hold`). Every instance is reset
 and stepped `steps` times with the gripper holding still where it starts (away from the object);
-the largest open fraction reached is recorded. A part that opens by itself more than `threshold`
+the largest open fraction reached is recorded, with the effort of the target joint's static hold
+(0 where gravity does not open the part). A part that opens by itself more than `threshold`
 (a bucket handle that starts upright and falls, a window that tilts open) is a defect of the
 env's physics or of the asset: a policy grasping the initial placement closes on air, and an
 opening the agent did not cause is excluded from success only by the contact window.
@@ -54,10 +55,12 @@ def run_source(source: str, args: Args) -> dict:
         for _ in range(args.steps):
             _, _, _, _, info = env.step(STILL)
             reached = max(reached, info["open_fraction"])
-        rows.append(dict(key=inst.key, task=inst.task, category=inst.category, max_open_fraction=round(float(reached), 4)))
+        rows.append(dict(key=inst.key, task=inst.task, category=inst.category, max_open_fraction=round(float(reached), 4),
+                         hold_effort=round(env.unwrapped.sim_env.hold_effort, 4)))
     env.close()
     drifting = [r for r in rows if r["max_open_fraction"] > args.threshold]
-    return dict(instances=len(rows), drifting=len(drifting), drifting_instances=drifting, all=rows)
+    held = sum(r["hold_effort"] > 0 for r in rows)
+    return dict(instances=len(rows), drifting=len(drifting), held=held, drifting_instances=drifting, all=rows)
 
 
 def main(args: Args) -> None:
@@ -69,7 +72,7 @@ def main(args: Args) -> None:
             continue
         out[source] = run_source(source, args)
         print(f"{source}: {out[source]['drifting']} of {out[source]['instances']} instances open more than "
-              f"{args.threshold:.0%} in {args.steps} untouched steps")
+              f"{args.threshold:.0%} in {args.steps} untouched steps; {out[source]['held']} have a static hold")
         for r in out[source]["drifting_instances"]:
             print(f"  {r['key']:40s} {r['category']:16s} {r['max_open_fraction']:.3f}")
     out["meta"] = run_record(time.perf_counter() - t0)

@@ -190,7 +190,7 @@ def test_a_part_gravity_would_open_stays_shut_untouched(source):
     env = gym.make("AOT/OpenWindow-v0", obs_mode="raw", **source)
     try:
         _, info = env.reset(seed=0, options={"object_id": "proc_Window_100003", "joint": "joint_0"})
-        assert env.unwrapped.sim_env._hold is not None
+        assert env.unwrapped.sim_env.hold_effort > 0
         still = np.zeros(env.action_space.shape, np.float32)
         still[6] = 1.0
         for _ in range(40):

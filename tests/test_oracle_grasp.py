@@ -551,3 +551,46 @@ def test_of_two_protruding_bars_the_one_with_the_leverage_is_pinched_first():
     ranked = ground_grasps(part, kin, front=np.array([-1.0, 0.0, 0.0]))
     assert ranked[0].kind == "handle" and abs(ranked[0].grasp[1, 3] - 0.45) < 0.02
     assert any(abs(g.grasp[1, 3] - 0.15) < 0.02 for g in ranked)  # the inner bar is still offered
+
+
+def _sparse_panel(step: float = 0.03) -> np.ndarray:
+    """A 0.6 x 0.6 m horizontal panel at z = 0.5, sampled `step` apart with a little jitter, as a
+    camera sees a table top: (M, 3)."""
+    rng = np.random.default_rng(0)
+    u = np.arange(-0.3, 0.3 + 1e-9, step)
+    grid = np.stack(np.meshgrid(u, u, indexing="ij"), -1).reshape(-1, 2)
+    grid += rng.uniform(-0.2, 0.2, grid.shape) * step
+    return np.column_stack([grid, np.full(len(grid), 0.5)])
+
+
+def test_densified_camera_surface_is_on_the_surface_and_as_dense_as_the_oracles():
+    from agents.aotnet.policy import densify_surface
+    from agents.oracle import OBJECT_SPACING_M
+
+    sparse = _sparse_panel()
+    dense = densify_surface(sparse)
+    assert len(dense) > 30 * len(sparse)
+    np.testing.assert_allclose(dense[:, 2], 0.5, atol=1e-9)  # on the tangent plane
+    # Covered: every point of a fine grid inside the panel has a resampled point within the spacing.
+    from scipy.spatial import cKDTree
+
+    u = np.arange(-0.27, 0.27, 0.005)
+    probe = np.column_stack([np.stack(np.meshgrid(u, u), -1).reshape(-1, 2), np.full(len(u) ** 2, 0.5)])
+    assert cKDTree(dense).query(probe)[0].max() < 2 * OBJECT_SPACING_M
+    # A dense cloud is left about as it is, and the cap holds.
+    fine = _sparse_panel(step=0.003)
+    assert len(densify_surface(fine)) < 1.2 * len(fine)
+    assert len(densify_surface(sparse, max_points=5000)) <= 5000
+
+
+def test_a_finger_through_a_sparse_panel_collides_once_the_panel_is_densified():
+    # A grasp from above whose +y finger goes down through a table top seen 3 cm apart: between the
+    # camera points it reads as free; on the resampled surface it collides.
+    from agents.aotnet.policy import densify_surface
+
+    sparse = _sparse_panel()
+    grasp = np.eye(4)
+    grasp[:3, :3] = np.stack([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, -1.0]], axis=1)  # approach -z, closing +y
+    grasp[:3, 3] = (0.013, 0.0, 0.48)  # the +y finger (y 4-6.6 cm) spans z 0.48-0.525: through the panel
+    assert gripper_collisions(grasp, sparse, sweep=0.0) <= COLLISION_TOLERANCE
+    assert gripper_collisions(grasp, densify_surface(sparse), sweep=0.0) > COLLISION_TOLERANCE

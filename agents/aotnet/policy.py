@@ -26,7 +26,7 @@ import torch
 from agents.aotnet.joint_fit import FIT_STEPS
 from agents.aotnet.perceive import AOTNetModels, Perception, load_default_model, perceive
 from agents.controller import ACTION_DIM, InteractionController, KinematicModel
-from agents.oracle import GroundedGrasp, drop_repeats, ground_grasps
+from agents.oracle import OBJECT_MAX_SAMPLES, OBJECT_SPACING_M, GroundedGrasp, drop_repeats, ground_grasps
 
 MIN_TRAVEL = {"revolute": 0.2, "prismatic": 0.02}
 """Floor on the estimated travel (rad, m), so a badly estimated range still moves the part."""
@@ -39,6 +39,48 @@ def _front(tcp_position: np.ndarray, part_centre: np.ndarray) -> np.ndarray:
     d[2] = 0.0
     n = np.linalg.norm(d)
     return d / n if n > 1e-6 else np.array([-1.0, 0.0, 0.0])
+
+
+DENSIFY_NEIGHBOURS = 8
+"""Neighbours that give each camera point its local spacing and surface normal (`densify_surface`)."""
+
+
+def densify_surface(points: np.ndarray, spacing: float = OBJECT_SPACING_M, max_points: int = OBJECT_MAX_SAMPLES
+                    ) -> np.ndarray:
+    """Points (K, 3) of a camera cloud's surface resampled about `spacing` m apart: each point is
+    replaced by a square grid on its local tangent plane, as wide as its local spacing (the distance
+    to its 4th nearest neighbour). (K', 3).
+
+    Why: the grasp checks count obstacle points inside the gripper's boxes against
+    `COLLISION_TOLERANCE` points, set for the oracle's samples `OBJECT_SPACING_M` apart. A camera
+    cloud of a 1 m object is 2-3 cm apart, so a finger can pass through a panel between its points
+    and count as free (a table door's grasp from above, through the table top)."""
+    from scipy.spatial import cKDTree
+
+    points = np.asarray(points, np.float64).reshape(-1, 3)
+    if len(points) <= DENSIFY_NEIGHBOURS:
+        return points
+    dist, index = cKDTree(points).query(points, k=DENSIFY_NEIGHBOURS + 1)
+    local = dist[:, 4]  # (K,) the 4th nearest other point
+    nbrs = points[index] - points[index].mean(1, keepdims=True)  # (K, k+1, 3)
+    normal = np.linalg.eigh(np.einsum("kni,knj->kij", nbrs, nbrs))[1][:, :, 0]  # (K, 3) least-spread direction
+    helper = np.where(np.abs(normal[:, 2:3]) < 0.9, [[0.0, 0.0, 1.0]], [[1.0, 0.0, 0.0]])
+    t1 = np.cross(normal, helper)
+    t1 /= np.linalg.norm(t1, axis=1, keepdims=True)
+    t2 = np.cross(normal, t1)
+    per_side = np.clip(np.ceil(local / spacing), 1, None).astype(int)  # (K,)
+    budget = np.sqrt(max_points / np.square(per_side).sum())
+    if budget < 1:  # too many: coarser grids everywhere
+        per_side = np.maximum(1, (per_side * budget).astype(int))
+    out = [points[per_side == 1]]
+    for m in np.unique(per_side[per_side > 1]):
+        sel = per_side == m
+        u = (np.arange(m) + 0.5) / m - 0.5  # (m,) grid offsets in units of the local spacing
+        uu, vv = [g.ravel() for g in np.meshgrid(u, u)]
+        step = local[sel, None, None]
+        grid = points[sel, None] + step * (uu[None, :, None] * t1[sel, None] + vv[None, :, None] * t2[sel, None])
+        out.append(grid.reshape(-1, 3))
+    return np.concatenate(out)
 
 
 def geometric_grasps(p: Perception) -> np.ndarray:
@@ -119,7 +161,7 @@ class AOTNetAgent:
                              k.pivot.numpy().astype(np.float64) if k.pivot is not None else part0.mean(0),
                              max(float(k.range_estimate), MIN_TRAVEL[k.template]))
         front = _front(obs["tcp_pose"][:3], part0.mean(0))
-        ranked = ground_grasps(part0, kin, front, static if len(static) else None)
+        ranked = ground_grasps(part0, kin, front, densify_surface(static) if len(static) else None)
         grounded = ranked[0]
         grasp, source = choose_grasp(geometric_grasps(p), grounded, part0, kin, front)
         mode = grounded.mode if source == "cloud" else "grasp"

@@ -61,7 +61,7 @@ def densify_surface(points: np.ndarray, spacing: float = OBJECT_SPACING_M, max_p
     if len(points) <= DENSIFY_NEIGHBOURS:
         return points
     dist, index = cKDTree(points).query(points, k=DENSIFY_NEIGHBOURS + 1)
-    local = dist[:, 4]  # (K,) the 4th nearest other point
+    local = dist[:, 4]  # (K,) the 4th nearest other point, as `segment.local_spacing`
     nbrs = points[index] - points[index].mean(1, keepdims=True)  # (K, k+1, 3)
     normal = np.linalg.eigh(np.einsum("kni,knj->kij", nbrs, nbrs))[1][:, :, 0]  # (K, 3) least-spread direction
     helper = np.where(np.abs(normal[:, 2:3]) < 0.9, [[0.0, 0.0, 1.0]], [[1.0, 0.0, 0.0]])

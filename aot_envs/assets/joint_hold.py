@@ -75,7 +75,7 @@ def for_object(obj: LoadedObject, physics: PhysicsConfig = PhysicsConfig(), *, g
     if gpu:
         return None
     load = rest_gravity_load(obj)
-    if load < physics.hold_min_load:
+    if load < physics.hold_min_load or physics.hold_margin <= 0:
         return None
     lever = 1.0 if obj.instance.joint_kind == PRISMATIC else max(obj.reach, 0.02)
     effort = min(physics.hold_margin * load, physics.hold_max_force_n * lever)

@@ -90,7 +90,7 @@ class PhysicsConfig:
     other_damping: float = 5.0
     """Passive damping of non-target joints when they are not frozen (SI units as above)."""
     hold_margin: float = 2.0
-    """The target joint's static hold resists this times its gravity load at rest (`joint_hold`)."""
+    """The target joint's static hold resists this times its gravity load at rest (`joint_hold`; 0: none)."""
     hold_max_force_n: float = 10.0
     """Cap on that hold: this force at the part (prismatic) or at its reach from the axis (revolute)."""
     hold_min_load: float = 1e-3

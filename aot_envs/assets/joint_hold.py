@@ -1,10 +1,10 @@
 """Static friction for the target joint: a part stays where it is left, even against its own weight.
 
 PhysX joint friction is a coefficient times the joint's constraint load, and the passive drive of
-`loading.load_articulation` only damps, so a part whose 0% is not at rest under gravity opens by
-itself (`bench/untouched_drift.py`: procedural windows that tilt open 4-10% in 3 s, the dev bucket
-100448 whose upright handle falls to 47%). A policy that plans its grasp on the initial cloud then
-closes on air. Real hinges and slides hold such parts by friction; this module adds that friction.
+`loading.load_articulation` only damps, so without this module a part whose 0% is not at rest
+under gravity opens by itself (`bench/untouched_drift.py`, before session 21: procedural windows
+that tilted open 4-10% in 3 s, the dev bucket 100448 whose upright handle fell to 47%). A policy
+that plans its grasp on the initial cloud then closes on air. Real hinges and slides hold such parts by friction; this module adds that friction.
 
 The model is stick-slip (a spring to an anchor that drags along once stretched):
 - the target joint's drive pulls towards an anchor with stiffness `effort / slip`;

@@ -426,12 +426,12 @@ def test_descend_starts_leaves_a_parameter_the_loss_ignores():
 def test_segmentation_neighbours_and_surface_gap_match_brute_force():
     # The k-d tree searches give the exact distance-matrix answers (float64 distances, unlike
     # float32 `cdist`, whose matrix-product form is ~1e-3 m off at these distances).
-    from agents.aotnet.segment import _self_knn, nearest_distance, surface_gap, view_coordinates
+    from agents.aotnet.segment import nearest_distance, self_knn, surface_gap, view_coordinates
 
     g = torch.Generator().manual_seed(0)
     a, b = torch.rand(600, 3, generator=g), torch.rand(500, 3, generator=g) + 0.1
     exact = lambda x, y: torch.cdist(x.double(), y.double(), compute_mode="donot_use_mm_for_euclid_dist").float()
-    dist, index = _self_knn(a, 6)
+    dist, index = self_knn(a, 6)
     torch.testing.assert_close(dist, exact(a, a).topk(6, largest=False).values, atol=1e-6, rtol=0)
     assert (index[:, 0] == torch.arange(600)).all()  # itself first
     torch.testing.assert_close(nearest_distance(a, b), exact(a, b).min(1).values, atol=1e-6, rtol=0)

@@ -25,6 +25,7 @@ import torch
 
 from agents.aotnet.joint_fit import FIT_STEPS
 from agents.aotnet.perceive import AOTNetModels, Perception, load_default_model, perceive
+from agents.aotnet.segment import local_spacing, self_knn
 from agents.controller import ACTION_DIM, InteractionController, KinematicModel
 from agents.oracle import OBJECT_MAX_SAMPLES, OBJECT_SPACING_M, GroundedGrasp, drop_repeats, ground_grasps
 
@@ -55,13 +56,11 @@ def densify_surface(points: np.ndarray, spacing: float = OBJECT_SPACING_M, max_p
     `COLLISION_TOLERANCE` points, set for the oracle's samples `OBJECT_SPACING_M` apart. A camera
     cloud of a 1 m object is 2-3 cm apart, so a finger can pass through a panel between its points
     and count as free (a table door's grasp from above, through the table top)."""
-    from scipy.spatial import cKDTree
-
     points = np.asarray(points, np.float64).reshape(-1, 3)
     if len(points) <= DENSIFY_NEIGHBOURS:
         return points
-    dist, index = cKDTree(points).query(points, k=DENSIFY_NEIGHBOURS + 1)
-    local = dist[:, 4]  # (K,) the 4th nearest other point, as `segment.local_spacing`
+    dist, index = self_knn(torch.from_numpy(points), DENSIFY_NEIGHBOURS + 1)  # (K, k+1), each point first
+    local, index = local_spacing(dist).numpy(), index.numpy()  # (K,) the 4th nearest other point
     nbrs = points[index] - points[index].mean(1, keepdims=True)  # (K, k+1, 3)
     normal = np.linalg.eigh(np.einsum("kni,knj->kij", nbrs, nbrs))[1][:, :, 0]  # (K, 3) least-spread direction
     helper = np.where(np.abs(normal[:, 2:3]) < 0.9, [[0.0, 0.0, 1.0]], [[1.0, 0.0, 0.0]])

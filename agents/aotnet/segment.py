@@ -54,7 +54,7 @@ class Segmentation:
         return int(min(self.initial_mask.sum(), self.final_mask.sum()))
 
 
-def _self_knn(cloud: Tensor, k: int) -> tuple[Tensor, Tensor]:
+def self_knn(cloud: Tensor, k: int) -> tuple[Tensor, Tensor]:
     """Distances and indices (N, k') of the k' = min(k, N) nearest points of cloud (N, 3), itself first
     (a k-d tree: exact, and several times faster than the (N, N) distance matrix at N = 2048)."""
     k = min(k, cloud.shape[0])
@@ -181,7 +181,7 @@ def _segment_distinct(initial: Tensor, final: Tensor, eye: Tensor | None, radius
                       vote_k: int) -> Segmentation:
     """`segment_moving` on clouds without repeated points."""
     k = max(vote_k, 5)
-    (d0, i0), (d1, i1) = _self_knn(initial, k), _self_knn(final, k)
+    (d0, i0), (d1, i1) = self_knn(initial, k), self_knn(final, k)
     near01, near10 = nearest_distance(initial, final), nearest_distance(final, initial)
     spacing0, spacing1 = local_spacing(d0), local_spacing(d1)
     tol0, tol1 = radius_factor * spacing0, radius_factor * spacing1

@@ -62,12 +62,12 @@ def _drawer(rng, out):
     return pts - out * x
 
 
-def _render(parts, rng, n=2048, bins=60):
-    """The points of the scene (list of (K, 3)) the camera at EYE sees, resampled to n: (cloud (n, 3),
+def _render(parts, rng, n=2048, bins=60, eye=EYE):
+    """The points of the scene (list of (K, 3)) the camera at `eye` sees, resampled to n: (cloud (n, 3),
     is part index (n,)). Per angular bin, the nearest point and those within 1 cm behind it survive."""
     pts = np.concatenate(parts)
     label = np.concatenate([np.full(len(p), i) for i, p in enumerate(parts)])
-    rel = pts - EYE
+    rel = pts - eye
     depth = np.linalg.norm(rel, axis=1)
     d = rel / depth[:, None]
     az, el = np.arctan2(d[:, 1], d[:, 0]), np.arcsin(d[:, 2])
@@ -448,6 +448,48 @@ def test_segmentation_neighbours_and_surface_gap_match_brute_force():
     got = surface_gap(a, b, eye)
     torch.testing.assert_close(got, surface - depth_a, atol=1e-5, rtol=0)
     assert (got > 0.02).any() and (got < -0.02).any() and torch.isinf(got).any()  # all three cases occur
+
+
+TRAY_EYE = np.array([-1.0, 0.3, 1.5])  # high in front: the camera looks into the tray
+
+
+def _tray(rng, out):
+    """A low drawer (a 45 cm deep tray with 5-6 cm walls) at z = 0.3, pulled out by `out` m along -x."""
+    x, y, z = np.eye(3)
+    pts = np.concatenate([_plane(rng, np.array([-0.02, -0.3, 0.3]), 0.6 * y, 0.06 * z, 1000),  # front
+                          _plane(rng, np.array([0.0, -0.28, 0.32]), 0.45 * x, 0.56 * y, 3000),  # bottom
+                          _plane(rng, np.array([0.0, -0.28, 0.32]), 0.45 * x, 0.05 * z, 400),  # sides
+                          _plane(rng, np.array([0.0, 0.28, 0.32]), 0.45 * x, 0.05 * z, 400),
+                          _plane(rng, np.array([0.45, -0.28, 0.32]), 0.56 * y, 0.05 * z, 400)])  # back
+    return pts - out * x
+
+
+def _tray_body(rng):
+    """Its stand: the front below the tray, a side wall and a back wall."""
+    x, y, z = np.eye(3)
+    return np.concatenate([_plane(rng, np.array([-0.02, -0.3, 0.0]), 0.6 * y, 0.3 * z, 3000),
+                           _plane(rng, np.array([0.0, -0.32, 0.0]), 0.5 * x, 0.45 * z, 2000),
+                           _plane(rng, np.array([0.5, -0.32, 0.0]), 0.64 * y, 0.6 * z, 3000)])
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_landing_takes_a_forward_slide_back_from_the_drawers_depth_to_its_travel(seed):
+    # Seen from above, the tray's bottom slides along itself and its front lies too near the
+    # pulled-out bottom to count as changed: segmentation keeps the back of the initial tray and
+    # the front of the final one, about the tray's depth (45 cm) apart, and the Chamfer slide
+    # follows them. Its final points, moved back, land on the initial cloud only at the true 30 cm.
+    rng = np.random.default_rng(seed)
+    body = _tray_body(rng)
+    c0, _ = _render([body, _tray(rng, 0.0)], rng, eye=TRAY_EYE)
+    c1, _ = _render([body, _tray(rng, 0.3)], rng, eye=TRAY_EYE)
+    eye = torch.as_tensor(TRAY_EYE, dtype=torch.float32)
+    seg = segment_moving(c0, c1, eye)
+    part1 = c1[seg.final_mask]
+    best, _ = fit_joint(c0[seg.initial_mask], part1, c0, eye=eye)
+    assert best.kind == "prismatic" and not best.backward
+    assert float(best.axis @ torch.tensor([-1.0, 0.0, 0.0])) > 0.99
+    assert best.amount > 0.45  # the bias this test is about
+    assert land_motion(best, part1, c0, seg.spacing_initial).amount == pytest.approx(0.3, abs=0.015)
 
 
 def test_landing_puts_a_backward_slide_that_stopped_short_back_where_the_front_was():

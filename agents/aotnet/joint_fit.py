@@ -527,17 +527,19 @@ def fit_joint(part0: Tensor, part1: Tensor, cloud0: Tensor,
     return best, fits
 
 
-LANDING_RANGE = 0.3
-"""`land_motion` searches the motion amount within this fraction of the fitted one, either way."""
-LANDING_CANDIDATES = 31
-"""Amounts `land_motion` tries: 2% of the fitted amount apart with LANDING_RANGE = 0.3 (the landing
-peak is about two of the cloud's spacings wide, 5-10% of a drawer's travel)."""
+LANDING_RANGE = (0.3, 1.3)
+"""`land_motion` searches the motion amount between these fractions of the fitted one. Backward fits
+came out 5-10% short; a forward slide's Chamfer comes out near the drawer's depth whatever its
+travel (`land_motion`), so the true amount can be well under it."""
+LANDING_STEP = 0.02
+"""Fraction of the fitted amount between the amounts `land_motion` tries (the landing peak is about
+two of the cloud's spacings wide, 5-10% of a drawer's travel)."""
 LANDING_POINTS = 256
 """The part's final points `land_motion` moves back (a subsample)."""
 
 
 def land_motion(fit: JointFit, part1: Tensor, cloud0: Tensor, spacing0: Tensor) -> JointFit:
-    """A backward fit's motion amount re-chosen along its own axis (and pivot): the amount within
+    """A fit's motion amount re-chosen along its own axis (and pivot): the amount within
     LANDING_RANGE of the fitted one after which most of the part's final points part1 (K, 3), moved
     back, land on points of the initial cloud cloud0 (N, 3), each within that point's local spacing
     spacing0 (N,) m (`segment.local_spacing`). World frame; the fit is returned unchanged where no
@@ -549,13 +551,25 @@ def land_motion(fit: JointFit, part1: Tensor, cloud0: Tensor, spacing0: Tensor) 
     0.74 m drawer. Then the final front, moved back, stood in front of the initial one, and its
     initial points were not recovered (`perceive.recover_initial_part`): 2-31 of 330-530. The
     front's final points, moved back, land on its initial ones only at the true amount, a peak
-    about 2 spacings wide."""
+    about 2 spacings wide.
+
+    A forward slide is biased the other way. A drawer's bottom and sides slide along themselves, so
+    segmentation keeps only the stretch of them that each placement shows and the other does not:
+    the back of the initial drawer, the front of the final one. Where the front's own initial points
+    lie too near the pulled-out bottom to count as changed (a low drawer seen from above), those
+    stretches are all the fit sees, and they lie about the drawer's depth apart whatever its travel
+    (dev cabinet 45940: 0.55 m for 0.34 m). The landing tests the final points against the whole
+    initial cloud, where the front still is, so it has no such bias. `perceive` lands backward and
+    prismatic fits; landing forward revolute fits too moved procedural bucket handles' angles off."""
     source = subsample(part1[None], LANDING_POINTS)[0]
-    amounts = fit.amount * torch.linspace(1 - LANDING_RANGE, 1 + LANDING_RANGE, LANDING_CANDIDATES)
+    lo, hi = LANDING_RANGE
+    fractions = lo + LANDING_STEP * torch.arange(round((hi - lo) / LANDING_STEP) + 1)
+    fitted = int((fractions - 1).abs().argmin())
+    amounts = fit.amount * fractions
     back = torch.stack([fit.move(source, -float(a)) for a in amounts])  # (A, P, 3)
     distance, index = cKDTree(cloud0.double().numpy()).query(back.reshape(-1, 3).double().numpy())
     landed = (torch.as_tensor(distance) < spacing0.double()[torch.as_tensor(index)]).reshape(len(amounts), -1).sum(-1)
     best = int(landed.argmax())
-    if landed[best] <= landed[LANDING_CANDIDATES // 2]:
+    if landed[best] <= landed[fitted]:
         return fit
     return replace(fit, amount=float(amounts[best]))

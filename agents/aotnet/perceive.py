@@ -224,11 +224,11 @@ def _memo_key(initial, final, eye, model: AOTNetModels, refine_steps: int, fit_s
 def _fitted(net: KinematicAOT, part0: Tensor, part1: Tensor, initial: Tensor, spacing0: Tensor, steps: int,
             eye: Tensor | None) -> tuple[KinematicAOT, dict, JointFit]:
     """The joint fit started from the network's estimate: (kinematic AOT, cost per template, the fit).
-    A backward fit's amount is then re-chosen by where the part's final points land (`land_motion`;
-    spacing0 (N,) m: the initial points' local spacing)."""
+    The amount of a backward or prismatic fit is then re-chosen by where the part's final points
+    land (`land_motion`; spacing0 (N,) m: the initial points' local spacing)."""
     guess = (net.axis, net.pivot, net.range_estimate)
     best, fits = fit_joint(part0, part1, initial, {net.template: guess}, steps, eye=eye)
-    if best.backward:
+    if best.backward or best.kind == "prismatic":
         best = land_motion(best, part1, initial, spacing0)
     other = fits["prismatic" if best.kind == "revolute" else "revolute"]
     margin = other.decision_cost / max(best.decision_cost + other.decision_cost, 1e-12)

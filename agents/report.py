@@ -272,8 +272,21 @@ def render_all(json_path: Path, results_dir: Path | None = None, readme: Path | 
         (results_dir / "README.md").write_text(RESULTS_README.format(failures=failure_analysis(result)))
 
 
+USAGE = """usage: python -m agents.report [EVAL_JSON]
+
+Render an evaluator JSON (default results/eval.json) into its table (.md, with the AOTNet failures
+by stage) and plot (.png) beside it; results/eval.json also updates README.md and results/README.md."""
+
+
 if __name__ == "__main__":
+    if len(sys.argv) == 2 and sys.argv[1] in ("-h", "--help"):
+        print(USAGE)
+        sys.exit(0)
+    if len(sys.argv) > 2:
+        sys.exit(USAGE)
     path = Path(sys.argv[1] if len(sys.argv) > 1 else "results/eval.json")
+    if not path.is_file():
+        sys.exit(f"no evaluator JSON at {path}; write one with `python evaluate.py --out {path}`\n\n{USAGE}")
     # Only the published table (eval.json) goes into the README and results/README.md.
     render_all(path, readme=Path(__file__).resolve().parents[1] / "README.md" if path.name == "eval.json" else None)
     print(f"rendered the table and plot of {path} beside it")

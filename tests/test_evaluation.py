@@ -207,6 +207,16 @@ def test_the_published_table_renders_all_its_files(tmp_path):
     assert (tmp_path / "table.md").exists() and (tmp_path / "success_by_task.png").stat().st_size > 0
 
 
+def test_the_report_cli_says_what_it_needs_instead_of_a_traceback(tmp_path):
+    import subprocess
+    import sys
+    run = lambda *a: subprocess.run([sys.executable, "-m", "agents.report", *a], capture_output=True, text=True)  # noqa: E731
+    missing = run(str(tmp_path / "nope.json"))
+    assert missing.returncode != 0 and "no evaluator JSON" in missing.stderr and "Traceback" not in missing.stderr
+    usage = run("--help")
+    assert usage.returncode == 0 and "usage: python -m agents.report" in usage.stdout
+
+
 def test_the_table_header_names_the_latest_run_of_each_merged_policy():
     # `--merge-into` replaces some policies' rows; the header must not claim the first run's commit
     # for rows that a later commit produced.

@@ -6,6 +6,7 @@ import torch
 from agents.aotnet import aot_adapter as aot
 from agents.aotnet import data
 from agents.aotnet.encoder import EncoderConfig
+from agents.aotnet.metrics import mask_iou
 from agents.aotnet.model import GeometricNet, KinematicNet
 from agents.aotnet.perceive import AOTNetModels, perceive
 from agents.aotnet.segment import distinct_points, segment_moving
@@ -47,8 +48,8 @@ def test_segmentation_recovers_the_moving_part():
     truth = torch.zeros(initial.shape[0], dtype=torch.bool)
     truth[-n_part:] = True
     for mask in (seg.initial_mask, seg.final_mask):
-        iou = (mask & truth).sum() / (mask | truth).sum()
-        assert iou > 0.8, float(iou)
+        iou = mask_iou(truth, mask)
+        assert iou > 0.8, iou
 
 
 def test_nothing_moves_when_the_clouds_are_the_same_scene():

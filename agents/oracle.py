@@ -617,11 +617,13 @@ def drop_repeats(grasps: list[GroundedGrasp]) -> list[GroundedGrasp]:
 
 
 def ground_grasps(points: np.ndarray, kin: KinematicModel, front: np.ndarray | None = None,
-                  obstacles: np.ndarray | None = None, handle_points: np.ndarray | None = None) -> list[GroundedGrasp]:
+                  obstacles: np.ndarray | None = None, handle_points: np.ndarray | None = None,
+                  part_surface: np.ndarray | None = None) -> list[GroundedGrasp]:
     """Grasps on the part, best first, from its surface points (M, 3), its joint and the horizontal
     direction its object faces (`AOTEnv.front`; see the module docstring). `obstacles` (K, 3): points
     of the rest of the object. `handle_points` (H, 3): points of the part known to be its handle (the
-    oracle's labelled visuals), tried first.
+    oracle's labelled visuals), tried first. `part_surface` (P, 3): the part's surface sampled as
+    densely as `obstacles`, for the free-space checks (default: `points`).
 
     Candidates, in order: pinches of a handle (the labelled one, then what protrudes along each
     outward direction, `_outward_directions`), of the whole part where it is small enough (a switch,
@@ -673,7 +675,8 @@ def ground_grasps(points: np.ndarray, kin: KinematicModel, front: np.ndarray | N
     if kin.joint_type == "revolute" and np.ptp(points, axis=0).max() <= MAX_PINCH_WIDTH_M:
         candidates += [(2, GroundedGrasp(g, "hook", r, "push")) for d in directions for g, r in _hooks(points, d, kin, points)]
     candidates += [(3, _edge_grasp(points, kin, directions[0]))]
-    blockers = IndexedPoints(points if obstacles is None or not len(obstacles) else np.concatenate([points, obstacles]))
+    surface = points if part_surface is None else part_surface
+    blockers = IndexedPoints(surface if obstacles is None or not len(obstacles) else np.concatenate([surface, obstacles]))
     obstacles = IndexedPoints(obstacles) if obstacles is not None and len(obstacles) else None
     sweep = ControllerConfig().pregrasp_distance
 

@@ -4,7 +4,7 @@ synthetic point sets with answers worked out by hand. CPU-only, no simulator."""
 import numpy as np
 import pytest
 
-from agents.controller import MAX_SAG_LEAD_RAD, InteractionController, KinematicModel, rotation_about
+from agents.controller import MAX_SAG_LEAD_RAD, ControllerConfig, InteractionController, KinematicModel, rotation_about
 from agents.oracle import (COLLISION_TOLERANCE, DISTINCT_GRASP_M, TURNED_CLOSINGS, IndexedPoints, _grasp_pose,
                            _grip_continues_past_fingers, fingertip_collisions,
                            _hooks, _pieces, _turned_about_approach, gripper_collisions,
@@ -594,3 +594,34 @@ def test_a_finger_through_a_sparse_panel_collides_once_the_panel_is_densified():
     grasp[:3, 3] = (0.013, 0.0, 0.48)  # the +y finger (y 4-6.6 cm) spans z 0.48-0.525: through the panel
     assert gripper_collisions(grasp, sparse, sweep=0.0) <= COLLISION_TOLERANCE
     assert gripper_collisions(grasp, densify_surface(sparse), sweep=0.0) > COLLISION_TOLERANCE
+
+
+def _door_as_a_camera_sees_it():
+    """`door_with_bar`'s door as a 2048-point camera cloud sees it: its face about 3 cm apart, its
+    bar handle by 3 points. (M, 3) and the joint."""
+    _, _, _, kin = door_with_bar()
+    rng = np.random.default_rng(0)
+    grid = np.stack(np.meshgrid(np.arange(0.0, 0.501, 0.03), np.arange(0.5, 1.501, 0.03), indexing="ij"), -1).reshape(-1, 2)
+    grid += rng.uniform(-0.2, 0.2, grid.shape) * 0.03
+    face = np.column_stack([np.full(len(grid), -0.02), grid])
+    bar = np.array([[-0.06, 0.45, 0.93], [-0.06, 0.45, 1.0], [-0.06, 0.45, 1.07]])
+    return np.concatenate([face, bar]), kin
+
+
+def test_a_pinch_through_the_parts_own_sparse_face_is_backed_off_on_its_resampled_surface():
+    # The bar pinch is planned at the bar's foot, so the open fingers reach into the door's face;
+    # between the face's camera points 3 cm apart that reads as free. Checked against the part's
+    # surface resampled as densely as the oracle's (`part_surface`), it is backed off to where the
+    # fingers clear the face, and no grasp that goes through the face comes first.
+    from agents.aotnet.policy import densify_surface
+
+    part, kin = _door_as_a_camera_sees_it()
+    front, sweep = np.array([-1.0, 0.0, 0.0]), ControllerConfig().pregrasp_distance
+    dense = densify_surface(part)
+    through = ground_grasps(part, kin, front)[0]
+    assert gripper_collisions(through.grasp, dense, sweep) > COLLISION_TOLERANCE
+    grasps = ground_grasps(part, kin, front, part_surface=dense)
+    assert gripper_collisions(grasps[0].grasp, dense, sweep) <= COLLISION_TOLERANCE
+    [bar_pinch] = [g for g in grasps if np.allclose(g.grasp[1:3, 3], through.grasp[1:3, 3], atol=1e-3) and g.grasp[:3, 2] @ through.grasp[:3, 2] > 0.99]
+    assert gripper_collisions(bar_pinch.grasp, dense, sweep) <= COLLISION_TOLERANCE
+    assert (bar_pinch.grasp[:3, 3] - through.grasp[:3, 3]) @ through.grasp[:3, 2] < -0.005  # backed off

@@ -160,7 +160,10 @@ class AOTNetAgent:
                              k.pivot.numpy().astype(np.float64) if k.pivot is not None else part0.mean(0),
                              max(float(k.range_estimate), MIN_TRAVEL[k.template]))
         front = _front(obs["tcp_pose"][:3], part0.mean(0))
-        ranked = ground_grasps(part0, kin, front, densify_surface(static) if len(static) else None)
+        # Both surfaces resampled to the oracle's density for the free-space checks: between the
+        # part's own camera points a finger could pass through its face (`densify_surface`).
+        ranked = ground_grasps(part0, kin, front, densify_surface(static) if len(static) else None,
+                               part_surface=densify_surface(part0))
         grounded = ranked[0]
         grasp, source = choose_grasp(geometric_grasps(p), grounded, part0, kin, front)
         mode = grounded.mode if source == "cloud" else "grasp"

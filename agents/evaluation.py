@@ -299,6 +299,9 @@ def perception_errors(env, estimate: dict) -> dict:
     out = joint_errors(sim.joint_spec_world(), estimate)
     if "grasp_position" in estimate:
         out["grasp_on_part"] = grasp_on_part(sim, estimate["grasp_position"])
+        on_handle = grasp_on_handle(sim, estimate["grasp_position"])
+        if on_handle is not None:
+            out["grasp_on_handle"] = on_handle
     return out
 
 
@@ -324,6 +327,18 @@ def grasp_on_part(sim, position) -> bool:
     from agents.oracle import part_points_world
 
     return bool(np.linalg.norm(part_points_world(sim) - np.asarray(position), axis=1).min() <= GRASP_ON_PART_M)
+
+
+def grasp_on_handle(sim, position) -> bool | None:
+    """Whether a grasp position (3,) lies within GRASP_ON_PART_M of the moving part's labelled handle
+    visual where it is now; None where the part labels no handle. (A grasp on the door but 20 cm
+    from its handle passes `grasp_on_part`.)"""
+    from agents.oracle import handle_points_world
+
+    handle = handle_points_world(sim)
+    if handle is None:
+        return None
+    return bool(np.linalg.norm(handle - np.asarray(position), axis=1).min() <= GRASP_ON_PART_M)
 
 
 MAX_WORKER_ENVS = 6

@@ -175,6 +175,8 @@ def failure_stage(row: dict) -> str | None:
         return "perception: pivot"
     if not row.get("grasp_on_part", True):
         return "grasp: off the part"
+    if not row.get("grasp_on_handle", True):  # absent where the part labels no handle
+        return "grasp: on the part, off its labelled handle"
     return "interaction (perception and grasp within bounds)"
 
 
@@ -184,6 +186,9 @@ WHERE_TO_LOOK = {
     "perception: axis": "the moving-part segmentation and the joint fit (`agents/aotnet/segment.py`, `joint_fit.py`)",
     "perception: pivot": "the joint fit's pivot (`agents/aotnet/joint_fit.py`; the thick-door bias in `docs/aotnet.md`)",
     "grasp: off the part": "the segmented part the grasp is grounded on (`agents/aotnet/segment.py`, `policy.py`)",
+    "grasp: on the part, off its labelled handle":
+        "the grasp ranking: which point of the part is pinched, and from which side (`agents/oracle.py` "
+        "`ground_grasps`; `docs/aotnet.md`, session 24)",
     "interaction (perception and grasp within bounds)":
         "the grasp grounding and the controller (`agents/oracle.py` `ground_grasps`, `agents/controller.py`): "
         "mostly pinches of handles that the 2048-point cloud barely samples (`docs/aotnet.md`)",
@@ -202,7 +207,7 @@ def failure_analysis(result: dict) -> str:
     for _, s in failed:
         counts[s] = counts.get(s, 0) + 1
     lines = [f"AOTNet failed {len(failed)} of {len(rows)} episodes. First stage that failed "
-             f"(axis > {AXIS_FAIL_DEG:.0f}°, pivot > {100 * PIVOT_FAIL_M:.0f} cm, grasp point > 2 cm from the part):",
+             f"(axis > {AXIS_FAIL_DEG:.0f}°, pivot > {100 * PIVOT_FAIL_M:.0f} cm, grasp point > 2 cm from the part, or from its labelled handle where it has one):",
              "", "| stage | failures |", "|---|---|"]
     lines += [f"| {s} | {n} |" for s, n in sorted(counts.items(), key=lambda kv: -kv[1])]
     lines += ["", "| task | " + " | ".join(sorted(counts)) + " |", "|---" * (len(counts) + 1) + "|"]

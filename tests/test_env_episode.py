@@ -376,3 +376,17 @@ def test_reconfigured_reset_replays_a_contact_rich_episode(raw_env):
     assert first[-1][-1] > 0.05  # the drawer moved: the rollout had contacts
     again = _oracle_rollout(raw_env, options)
     np.testing.assert_array_equal(np.array(first), np.array(again))
+
+
+def test_a_grasp_is_on_the_handle_only_near_the_labelled_handle(raw_env):
+    from agents.evaluation import GRASP_ON_PART_M, grasp_on_handle, grasp_on_part
+    from agents.oracle import handle_points_world, part_points_world
+
+    raw_env.reset(seed=1)
+    sim = raw_env.unwrapped.sim_env
+    handle, part = handle_points_world(sim), part_points_world(sim)
+    assert handle is not None, "the procedural drawers label their handle"
+    assert grasp_on_handle(sim, handle.mean(0) + [0.0, 0.0, 0.5 * GRASP_ON_PART_M]) is True
+    # A point of the drawer's front far from the handle: on the part, off the handle.
+    far = part[np.argmax(np.linalg.norm(part - handle.mean(0), axis=1))]
+    assert grasp_on_part(sim, far) and grasp_on_handle(sim, far) is False

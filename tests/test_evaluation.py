@@ -118,6 +118,8 @@ def test_failures_are_blamed_on_the_first_stage_that_failed():
     assert failure_stage(base | {"axis_error_deg": 40.0, "grasp_on_part": False}) == "perception: axis"
     assert failure_stage(base | {"pivot_error_m": 0.3}) == "perception: pivot"
     assert failure_stage(base | {"grasp_on_part": False}) == "grasp: off the part"
+    assert failure_stage(base | {"grasp_on_handle": False}) == "grasp: on the part, off its labelled handle"
+    assert failure_stage(base | {"grasp_on_handle": True}).startswith("interaction")
     assert failure_stage(base).startswith("interaction")
     assert failure_stage({"success": False}) is None  # no estimate recorded (not an AOTNet row)
 

@@ -326,7 +326,7 @@ def grasp_on_part(sim, position) -> bool:
     the part is now (`sim`: the ManiSkill task)."""
     from agents.oracle import part_points_world
 
-    return bool(np.linalg.norm(part_points_world(sim) - np.asarray(position), axis=1).min() <= GRASP_ON_PART_M)
+    return _within_grasp_tolerance(part_points_world(sim), position)
 
 
 def grasp_on_handle(sim, position) -> bool | None:
@@ -336,9 +336,12 @@ def grasp_on_handle(sim, position) -> bool | None:
     from agents.oracle import handle_points_world
 
     handle = handle_points_world(sim)
-    if handle is None:
-        return None
-    return bool(np.linalg.norm(handle - np.asarray(position), axis=1).min() <= GRASP_ON_PART_M)
+    return None if handle is None else _within_grasp_tolerance(handle, position)
+
+
+def _within_grasp_tolerance(points: np.ndarray, position) -> bool:
+    """Whether position (3,) lies within GRASP_ON_PART_M of any of points (K, 3)."""
+    return bool(np.linalg.norm(points - np.asarray(position), axis=1).min() <= GRASP_ON_PART_M)
 
 
 MAX_WORKER_ENVS = 6

@@ -5,11 +5,14 @@ A developer's tool for changing perception: dump the goal clouds of an evaluatio
 
     python scripts/perception_cases.py dump --eval results/eval_dev.json --out runs/dev_clouds.pt
     python scripts/perception_cases.py report --clouds runs/dev_clouds.pt [--only OpenDoor] > runs/dev.txt
+    python scripts/perception_cases.py report --clouds runs/dev_clouds.pt --json-out runs/dev.jsonl
 
 `dump` takes the `aotnet` episodes of an `evaluate.py` JSON (task, object, joint, seed; its config
 gives the asset source) and saves each reset's clouds, camera position, joint and part mask.
 `report` prints one line per instance: the joint type right or not, the axis (or direction) error,
-the pivot error, the part's true and found initial points and their IoU; then the totals.
+the pivot error, the estimated motion against the joint's range, the part's true and found initial
+points and their IoU; then the totals. `--json-out` also writes those rows as JSON lines, to compare
+two versions of perception instance by instance.
 """
 
 from __future__ import annotations
@@ -41,6 +44,8 @@ class Report:
     """A dump written by `dump`."""
     only: str = ""
     """Only instances whose key (task:object:joint:seed) contains this."""
+    json_out: Path | None = None
+    """Also write one JSON object per instance here (the printed numbers, unrounded)."""
 
 
 def dump(cfg: Dump) -> None:
@@ -78,6 +83,7 @@ def report(cfg: Report) -> None:
     model = load_default_model()
     right, axes, pivots, ious = 0, [], [], []
     rows = [r for r in torch.load(cfg.clouds) if cfg.only in r["key"]]
+    lines = []  # the JSON rows
     for r in rows:
         p = perceive(r["initial"], r["final"], model, eye=r["eye"])
         k = p.kinematic
@@ -94,12 +100,20 @@ def report(cfg: Report) -> None:
         iou = mask_iou(truth, found)
         right, ious = right + ok, ious + [iou]
         axes += [e["axis_error_deg"]] if ok else []
+        true_range = float(r["spec"]["joint_limits"][1] - r["spec"]["joint_limits"][0])  # the final cloud is at 100%
         print(f"{r['key']:50s} {'ok ' if ok else 'BAD'} {e['true_joint_type'][:3]} axis {e['axis_error_deg']:5.1f} deg "
-              f"{shown:14s} part {int(truth.sum()):4d} found {int(found.sum()):4d} IoU {iou:.2f} "
+              f"{shown:14s} motion {k.range_estimate:5.2f}/{true_range:5.2f} "
+              f"part {int(truth.sum()):4d} found {int(found.sum()):4d} IoU {iou:.2f} "
               f"episode {'won' if r['success'] else 'lost'}")
+        lines.append(json.dumps(dict(e, key=r["key"], estimated_joint_type=k.template, estimated_motion=float(k.range_estimate),
+                                     true_motion=true_range, part_points=int(truth.sum()), found_points=int(found.sum()),
+                                     iou=float(iou), episode_won=bool(r["success"]))))
     if rows:
         print(f"joint type {right}/{len(rows)}; median axis {statistics.median(axes) if axes else float('nan'):.2f} deg; "
               f"median pivot {100 * statistics.median(pivots) if pivots else float('nan'):.2f} cm; mean IoU {statistics.mean(ious):.3f}")
+    if cfg.json_out is not None:
+        cfg.json_out.parent.mkdir(parents=True, exist_ok=True)
+        cfg.json_out.write_text("".join(line + "\n" for line in lines))
 
 
 if __name__ == "__main__":

@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 import torch
 
+from agents.aotnet import joint_fit
 from agents.aotnet.joint_fit import (VIEW_EVIDENCE, HiddenView, JointFit, ViewDepth, fit_hidden_translation,
                                     fit_joint, hidden_rotation_cost, land_motion, trimmed_chamfer)
 from agents.aotnet.segment import segment_moving
@@ -200,6 +201,33 @@ def test_the_door_fit_finds_the_hinge_not_the_symmetric_flip():
     # Positive motion opens: the free edge of the door comes towards the camera (-x).
     edge = torch.tensor([[-0.02, 0.3, 0.3]])
     assert float(best.move(edge)[0, 0]) < -0.3
+
+
+def _bucket_handle(rng, angle=0.0, n=300):
+    """A bucket's handle: a half-ring of radius 0.15 m, 1 cm thick, through its hinge points
+    (0, +-0.15, 0), turned by `angle` about their axis (+y) from standing up (+z). (n, 3) float32."""
+    t = rng.uniform(0, math.pi, n)
+    r = 0.15 + rng.normal(0, 0.004, n)
+    ring = np.stack([rng.normal(0, 0.004, n), r * np.cos(t), r * np.sin(t)], 1)
+    c, s = math.cos(angle), math.sin(angle)
+    turn = np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])  # about +y
+    return torch.as_tensor(ring @ turn.T, dtype=torch.float32)
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_a_handle_that_swings_past_the_largest_start_angle_is_followed_to_its_full_turn(seed, monkeypatch):
+    rng = np.random.default_rng(seed)
+    before, after = _bucket_handle(rng), _bucket_handle(rng, angle=2.6)
+    best, _ = fit_joint(before, after, before)
+    y = np.array([0.0, 1.0, 0.0])
+    assert best.kind == "revolute" and abs(float(best.axis[1])) > math.cos(math.radians(10))
+    assert best.amount == pytest.approx(2.6, abs=0.2)
+    assert _line_distance(best.pivot.numpy(), np.zeros(3), y) < 0.015
+    # Without going on from the best fit (`_continue_turn`), the descent stops near 2 rad, and the
+    # pivot that makes up for the shortfall lies 4-6 cm off the hinge.
+    monkeypatch.setattr(joint_fit, "TURN_CONTINUE_FRACTION", math.inf)
+    short, _ = fit_joint(before, after, before)
+    assert short.amount < 2.2 and _line_distance(short.pivot.numpy(), np.zeros(3), y) > 0.03
 
 
 def test_the_fit_runs_under_no_grad_as_inside_a_torchrl_collector():

@@ -72,8 +72,13 @@ Chamfer fit it barely moved the drawers (their cost valley is not flat), and it 
 the same tie-break."""
 REVOLUTE_ANGLES = (0.3, 0.6, 1.2, 1.8)
 """Start angles (rad) of the revolute fit. Larger starts find the flat parts' symmetric flips (a
-rotation by about pi through the part that lands a door on its own final plane); larger true angles
-(a bucket handle's ~150 degrees) are reached by the descent."""
+rotation by about pi through the part that lands a door on its own final plane, a faucet lever's
+half-turn about another axis). Larger true angles (a bucket handle's 130-170 degrees) are not
+reached by the descent from these: it stops near 1.8 (`_continue_turn` goes on from there)."""
+TURN_EXTENSIONS = (0.5, 1.0, 1.5)
+"""Angles (rad) past the best revolute fit at which `_continue_turn` starts again, about its axis."""
+TURN_CONTINUE_FRACTION = 0.9
+"""`_continue_turn` runs when the best fit turned at least this fraction of the largest start angle."""
 BACKWARD_REVOLUTE_MARGIN = 0.75
 """In the backward fit, revolute wins only below this fraction of the prismatic cost. Set on the
 procedural train split's 12 backward fits (revolute/prismatic cost ratios: drawers 0.55-1.39, 5 of 8
@@ -105,6 +110,14 @@ class JointFit:
     view_cost: float = 0.0
     """A forward fit with the camera position: how far, on average, the part's final points moved
     back by this joint stand where the initial view saw empty space, m (`HiddenView.moved_back_violation_m`)."""
+    unturned: "JointFit | None" = None
+    """For a revolute fit chosen among `_continue_turn`'s further turns: the best of the others (what
+    `fit_joint` falls back on when the further turn does not beat the slide by its margin); else None."""
+
+    @property
+    def turned_further(self) -> bool:
+        """Whether this revolute fit is one of `_continue_turn`'s, past the start angles."""
+        return self.unturned is not None
 
     @property
     def decision_cost(self) -> float:
@@ -246,14 +259,42 @@ def _score(kind: str, vector: Tensor, pivot: Tensor, source: Tensor, target: Ten
     return cost, score
 
 
+def _continue_turn(vector: Tensor, pivot: Tensor, source: Tensor, target: Tensor, trim: float,
+                   loss: Callable[[list[Tensor]], Tensor], rank: Callable[[list[Tensor]], Tensor], steps: int,
+                   lr: float) -> tuple[Tensor, Tensor, Tensor]:
+    """The revolute fit's kept starts (vectors (K, 3), pivots (K, 3)), plus fits that turn further
+    about the best one's axis when it stopped near the largest start angle (`TURN_CONTINUE_FRACTION`):
+    restarted `TURN_EXTENSIONS` past its angle, with pivots from the centroids, and kept only where
+    their trimmed Chamfer is lower than the best fit's. A bucket handle that swings 2.3-2.9 rad came
+    out at 1.8-1.9, its pivot 4-10 cm off. Only the best axis is followed, and only to a better fit:
+    larger starts in every direction found half-turn flips (`REVOLUTE_ANGLES`), and a further turn that
+    is only as good trades the Chamfer for the attachment prior (a faucet's lever turned 3 rad).
+    Returns (vectors (K', 3), pivots (K', 3), further (K',) bool: the row is a further turn)."""
+    cost, score = _score("revolute", vector, pivot, source, target, trim)
+    best = int(score.argmin())
+    angle = vector[best].norm()
+    kept = torch.zeros(len(vector), dtype=torch.bool)
+    if angle < TURN_CONTINUE_FRACTION * max(REVOLUTE_ANGLES):
+        return vector, pivot, kept
+    axis = vector[best] / angle.clamp_min(1e-9)
+    angles = angle + torch.tensor(TURN_EXTENSIONS, dtype=vector.dtype)  # (E,)
+    further = axis[None] * angles[:, None]  # (E, 3)
+    further_pivot = pivot_from_centroids(axis[None].expand_as(further), angles, source.mean(0), target.mean(0))
+    further, further_pivot = descend_starts([further, further_pivot], loss, rank, steps, lr)
+    better = _score("revolute", further, further_pivot, source, target, trim)[0] < cost[best]
+    return (torch.cat([vector, further[better]]), torch.cat([pivot, further_pivot[better]]),
+            torch.cat([kept, torch.ones(int(better.sum()), dtype=torch.bool)]))
+
+
 def fit_motion(kind: str, source: Tensor, target: Tensor, trim: float,
                guess: tuple[Tensor, Tensor | None, float] | None = None, steps: int = FIT_STEPS, lr: float = 0.02
-               ) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+               ) -> tuple[Tensor, Tensor, Tensor, Tensor, Tensor]:
     """Fit the starts of one template moving source (N, 3) onto target (M, 3), both in normalized
     coordinates (centred on the part, unit RMS radius), by `descend_starts` on each start's trimmed
-    Chamfer (+ the prismatic length prior). guess: an optional (axis (3,), pivot (3,) or None, amount)
-    start. Returns (vectors (K, 3), pivots (K, 3), cost (K,), score (K,)) of the kept starts: their
-    trimmed Chamfer distance, and the cost plus the priors.
+    Chamfer (+ the prismatic length prior); a revolute fit then turns further (`_continue_turn`).
+    guess: an optional (axis (3,), pivot (3,) or None, amount) start. Returns (vectors (K, 3), pivots
+    (K, 3), cost (K,), score (K,), further (K,) bool) of the kept starts: their trimmed Chamfer
+    distance, the cost plus the priors, and whether they are `_continue_turn`'s further turns.
     """
     def loss(p: list[Tensor]) -> Tensor:
         cost = trimmed_chamfer(move(kind, p[0], p[1], source), target, trim)
@@ -263,7 +304,10 @@ def fit_motion(kind: str, source: Tensor, target: Tensor, trim: float,
         return _score(kind, p[0], p[1], source, target, trim)[1]
 
     vector, pivot = descend_starts(list(_starts(kind, source, target, guess)), loss, rank, steps, lr)
-    return vector, pivot, *_score(kind, vector, pivot, source, target, trim)
+    further = torch.zeros(len(vector), dtype=torch.bool)
+    if kind == "revolute":
+        vector, pivot, further = _continue_turn(vector, pivot, source, target, trim, loss, rank, steps, lr)
+    return vector, pivot, *_score(kind, vector, pivot, source, target, trim), further
 
 
 HIDDEN_FIT_DISTANCES = (0.5, 1.0, 2.0, 3.0)
@@ -486,18 +530,25 @@ def fit_template(kind: str, part0: Tensor, part1: Tensor, cloud0: Tensor,
         axis, pivot, amount = guess
         guess = ((-1.0 if backward else 1.0) * axis, None if pivot is None else (pivot - centre) / scale,
                  amount / float(scale) if kind == "prismatic" else amount)
-    vector, pivot, cost, score = fit_motion(kind, source_n, target_n, trim, guess, steps)
+    vector, pivot, cost, score, further = fit_motion(kind, source_n, target_n, trim, guess, steps)
+
+    def world_fit(i: int) -> JointFit:
+        v = -vector[i] if backward else vector[i]  # the backward fit found the inverse motion
+        amount = float(v.norm())
+        axis = v / max(amount, 1e-9)
+        world_pivot = None
+        if kind == "revolute":
+            q = pivot[i] - (pivot[i] * axis).sum() * axis  # the axis point nearest the part's centre
+            world_pivot = centre + scale * q
+        else:
+            amount *= float(scale)
+        return JointFit(kind, axis, world_pivot, amount, float(cost[i] * scale), backward)
+
     i = int(score.argmin())
-    v = -vector[i] if backward else vector[i]  # the backward fit found the inverse motion
-    amount = float(v.norm())
-    axis = v / max(amount, 1e-9)
-    world_pivot = None
-    if kind == "revolute":
-        q = pivot[i] - (pivot[i] * axis).sum() * axis  # the axis point nearest the part's centre
-        world_pivot = centre + scale * q
-    else:
-        amount *= float(scale)
-    return JointFit(kind, axis, world_pivot, amount, float(cost[i] * scale), backward)
+    if not further[i]:
+        return world_fit(i)
+    unturned = int(torch.where(further, torch.inf, score).argmin())
+    return replace(world_fit(i), unturned=world_fit(unturned))
 
 
 def fit_joint(part0: Tensor, part1: Tensor, cloud0: Tensor,
@@ -505,7 +556,9 @@ def fit_joint(part0: Tensor, part1: Tensor, cloud0: Tensor,
               eye: Tensor | None = None) -> tuple[JointFit, dict[str, JointFit]]:
     """Both templates fitted (`fit_template`, guesses per template name) and the better one: (best,
     {kind: fit}). The lower cost wins; prismatic wins ties, and in the backward fit anything short of
-    `BACKWARD_REVOLUTE_MARGIN` (module docstring). With the camera position eye (3,), a forward fit's
+    `BACKWARD_REVOLUTE_MARGIN` (module docstring; also a revolute fit that turned past the start
+    angles, `_continue_turn`, else its `unturned` fit stands for revolute). With the camera position
+    eye (3,), a forward fit's
     cost adds its `view_cost` (the final part moved back must not stand in the initial view's empty
     space); a backward prismatic joint is re-fitted to the view (`fit_hidden_translation`; its
     Chamfer cost is kept), and a backward revolute winner must also hide the part in that view better
@@ -514,10 +567,21 @@ def fit_joint(part0: Tensor, part1: Tensor, cloud0: Tensor,
             for kind in ("revolute", "prismatic")}
     hidden = HiddenView.build(part1, cloud0, eye) if eye is not None else None
     if hidden is not None and not fits["prismatic"].backward:
-        fits = {kind: replace(f, view_cost=hidden.moved_back_violation_m(f)) for kind, f in fits.items()}
-    revolute, prismatic = fits["revolute"], fits["prismatic"]
-    margin = BACKWARD_REVOLUTE_MARGIN if revolute.backward else 1.0
-    best = revolute if revolute.decision_cost < margin * prismatic.decision_cost else prismatic
+        def viewed(f: JointFit | None) -> JointFit | None:
+            return f and replace(f, view_cost=hidden.moved_back_violation_m(f), unturned=viewed(f.unturned))
+        fits = {kind: viewed(f) for kind, f in fits.items()}
+    prismatic = fits["prismatic"]
+
+    def beats_slide(r: JointFit) -> bool:
+        # A turn past the start angles had more ways to fit (a half-turn lands a tray's back on its
+        # front), like the backward fit's ignored half: it needs the same margin.
+        margin = BACKWARD_REVOLUTE_MARGIN if r.backward or r.turned_further else 1.0
+        return r.decision_cost < margin * prismatic.decision_cost
+
+    if fits["revolute"].turned_further and not beats_slide(fits["revolute"]):
+        fits["revolute"] = fits["revolute"].unturned
+    revolute = fits["revolute"]
+    best = revolute if beats_slide(revolute) else prismatic
     if hidden is not None and prismatic.backward:
         axis, amount, slide_cost = fit_hidden_translation(hidden, prismatic.axis * prismatic.amount)
         fits["prismatic"] = replace(prismatic, axis=axis.to(prismatic.axis.dtype), amount=amount)

@@ -2,7 +2,8 @@
 
 Each template is fitted by Adam from many starts at once (`fit_motion`): the network's estimate, and
 each principal axis of the swept points and each world axis with both signs, at a few angles or
-distances. The objective is a trimmed directed Chamfer distance (`trimmed_chamfer`):
+distances. A revolute fit that ends near its largest start angle goes on turning about its axis
+(`_continue_turn`: a bucket handle swings further than the starts reach). The objective is a trimmed directed Chamfer distance (`trimmed_chamfer`):
 - normally from the part's initial points, moved, to its final points. Only that direction: the final
   view also shows surfaces the initial one could not (a door's inner face, a drawer's sides);
 - but when the part hid most of its own initial placement (a drawer pulled towards the camera covers

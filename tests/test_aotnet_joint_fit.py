@@ -230,6 +230,23 @@ def test_a_handle_that_swings_past_the_largest_start_angle_is_followed_to_its_fu
     assert short.amount < 2.2 and _line_distance(short.pivot.numpy(), np.zeros(3), y) > 0.03
 
 
+@pytest.mark.parametrize("turned_cost, unturned_cost, expected", [
+    (0.70, 0.95, "turned"),  # under the margin (0.75 of the slide's 1.0): the further turn stands
+    (0.90, 0.95, "unturned"),  # over it: the fit without the further turn stands for revolute, and wins
+    (0.90, 1.05, "slide"),  # neither beats the slide
+])
+def test_a_further_turn_must_beat_the_slide_by_the_margin_else_the_unturned_fit_stands(
+        turned_cost, unturned_cost, expected, monkeypatch):
+    z, y = torch.tensor([0.0, 0.0, 1.0]), torch.tensor([0.0, 1.0, 0.0])
+    unturned = JointFit("revolute", z, torch.zeros(3), 1.8, unturned_cost, False)
+    fits = {"revolute": replace(unturned, amount=2.6, cost=turned_cost, unturned=unturned),
+            "prismatic": JointFit("prismatic", y, None, 0.3, 1.0, False)}
+    monkeypatch.setattr(joint_fit, "fit_template", lambda kind, *args, **kwargs: fits[kind])
+    best, chosen = fit_joint(torch.zeros(30, 3), torch.zeros(30, 3), torch.zeros(30, 3))
+    assert {"turned": fits["revolute"], "unturned": unturned, "slide": fits["prismatic"]}[expected] is best
+    assert chosen["revolute"] is (fits["revolute"] if expected == "turned" else unturned)
+
+
 def test_the_fit_runs_under_no_grad_as_inside_a_torchrl_collector():
     c0, c1, _, _ = _scene("door")
     seg = segment_moving(c0, c1, torch.as_tensor(EYE, dtype=torch.float32))

@@ -3,7 +3,8 @@
 Each template is fitted by Adam from many starts at once (`fit_motion`): the network's estimate, and
 each principal axis of the swept points and each world axis with both signs, at a few angles or
 distances. A revolute fit that ends near its largest start angle goes on turning about its axis
-(`_continue_turn`: a bucket handle swings further than the starts reach). The objective is a trimmed directed Chamfer distance (`trimmed_chamfer`):
+(`_continue_turn`: a bucket handle swings further than the starts reach). The objective is a
+trimmed directed Chamfer distance (`trimmed_chamfer`):
 - normally from the part's initial points, moved, to its final points. Only that direction: the final
   view also shows surfaces the initial one could not (a door's inner face, a drawer's sides);
 - but when the part hid most of its own initial placement (a drawer pulled towards the camera covers
@@ -274,9 +275,9 @@ def _continue_turn(vector: Tensor, pivot: Tensor, source: Tensor, target: Tensor
     cost, score = _score("revolute", vector, pivot, source, target, trim)
     best = int(score.argmin())
     angle = vector[best].norm()
-    kept = torch.zeros(len(vector), dtype=torch.bool)
+    none_further = torch.zeros(len(vector), dtype=torch.bool)
     if angle < TURN_CONTINUE_FRACTION * max(REVOLUTE_ANGLES):
-        return vector, pivot, kept
+        return vector, pivot, none_further
     axis = vector[best] / angle.clamp_min(1e-9)
     angles = angle + torch.tensor(TURN_EXTENSIONS, dtype=vector.dtype)  # (E,)
     further = axis[None] * angles[:, None]  # (E, 3)
@@ -284,7 +285,7 @@ def _continue_turn(vector: Tensor, pivot: Tensor, source: Tensor, target: Tensor
     further, further_pivot = descend_starts([further, further_pivot], loss, rank, steps, lr)
     better = _score("revolute", further, further_pivot, source, target, trim)[0] < cost[best]
     return (torch.cat([vector, further[better]]), torch.cat([pivot, further_pivot[better]]),
-            torch.cat([kept, torch.ones(int(better.sum()), dtype=torch.bool)]))
+            torch.cat([none_further, torch.ones(int(better.sum()), dtype=torch.bool)]))
 
 
 def fit_motion(kind: str, source: Tensor, target: Tensor, trim: float,
@@ -559,11 +560,11 @@ def fit_joint(part0: Tensor, part1: Tensor, cloud0: Tensor,
     {kind: fit}). The lower cost wins; prismatic wins ties, and in the backward fit anything short of
     `BACKWARD_REVOLUTE_MARGIN` (module docstring; also a revolute fit that turned past the start
     angles, `_continue_turn`, else its `unturned` fit stands for revolute). With the camera position
-    eye (3,), a forward fit's
-    cost adds its `view_cost` (the final part moved back must not stand in the initial view's empty
-    space); a backward prismatic joint is re-fitted to the view (`fit_hidden_translation`; its
-    Chamfer cost is kept), and a backward revolute winner must also hide the part in that view better
-    than the slide, by `VIEW_EVIDENCE` (`hidden_rotation_cost`), or the slide wins."""
+    eye (3,), a forward fit's cost adds its `view_cost` (the final part moved back must not stand in
+    the initial view's empty space); a backward prismatic joint is re-fitted to the view
+    (`fit_hidden_translation`; its Chamfer cost is kept), and a backward revolute winner must also
+    hide the part in that view better than the slide, by `VIEW_EVIDENCE` (`hidden_rotation_cost`),
+    or the slide wins."""
     fits = {kind: fit_template(kind, part0, part1, cloud0, (guesses or {}).get(kind), steps)
             for kind in ("revolute", "prismatic")}
     hidden = HiddenView.build(part1, cloud0, eye) if eye is not None else None

@@ -261,30 +261,32 @@ def _score(kind: str, vector: Tensor, pivot: Tensor, source: Tensor, target: Ten
     return cost, score
 
 
-def _continue_turn(vector: Tensor, pivot: Tensor, source: Tensor, target: Tensor, trim: float,
-                   loss: Callable[[list[Tensor]], Tensor], rank: Callable[[list[Tensor]], Tensor], steps: int,
-                   lr: float) -> tuple[Tensor, Tensor, Tensor]:
-    """The revolute fit's kept starts (vectors (K, 3), pivots (K, 3)), plus fits that turn further
+def _continue_turn(vector: Tensor, pivot: Tensor, cost: Tensor, score: Tensor, source: Tensor, target: Tensor,
+                   trim: float, loss: Callable[[list[Tensor]], Tensor], rank: Callable[[list[Tensor]], Tensor],
+                   steps: int, lr: float) -> tuple[Tensor, Tensor, Tensor, Tensor, Tensor]:
+    """The revolute fit's kept starts (vectors (K, 3), pivots (K, 3), with their `_score` cost (K,) and
+    score (K,)), plus fits that turn further
     about the best one's axis when it stopped near the largest start angle (`TURN_CONTINUE_FRACTION`):
     restarted `TURN_EXTENSIONS` past its angle, with pivots from the centroids, and kept only where
     their trimmed Chamfer is lower than the best fit's. A bucket handle that swings 2.3-2.9 rad came
     out at 1.8-1.9, its pivot 4-10 cm off. Only the best axis is followed, and only to a better fit:
     larger starts in every direction found half-turn flips (`REVOLUTE_ANGLES`), and a further turn that
     is only as good trades the Chamfer for the attachment prior (a faucet's lever turned 3 rad).
-    Returns (vectors (K', 3), pivots (K', 3), further (K',) bool: the row is a further turn)."""
-    cost, score = _score("revolute", vector, pivot, source, target, trim)
+    Returns the same five for the K' rows kept, the last (K',) bool: the row is a further turn."""
     best = int(score.argmin())
     angle = vector[best].norm()
     none_further = torch.zeros(len(vector), dtype=torch.bool)
     if angle < TURN_CONTINUE_FRACTION * max(REVOLUTE_ANGLES):
-        return vector, pivot, none_further
+        return vector, pivot, cost, score, none_further
     axis = vector[best] / angle.clamp_min(1e-9)
     angles = angle + torch.tensor(TURN_EXTENSIONS, dtype=vector.dtype)  # (E,)
     further = axis[None] * angles[:, None]  # (E, 3)
     further_pivot = pivot_from_centroids(axis[None].expand_as(further), angles, source.mean(0), target.mean(0))
     further, further_pivot = descend_starts([further, further_pivot], loss, rank, steps, lr)
-    better = _score("revolute", further, further_pivot, source, target, trim)[0] < cost[best]
+    further_cost, further_score = _score("revolute", further, further_pivot, source, target, trim)
+    better = further_cost < cost[best]
     return (torch.cat([vector, further[better]]), torch.cat([pivot, further_pivot[better]]),
+            torch.cat([cost, further_cost[better]]), torch.cat([score, further_score[better]]),
             torch.cat([none_further, torch.ones(int(better.sum()), dtype=torch.bool)]))
 
 
@@ -306,10 +308,10 @@ def fit_motion(kind: str, source: Tensor, target: Tensor, trim: float,
         return _score(kind, p[0], p[1], source, target, trim)[1]
 
     vector, pivot = descend_starts(list(_starts(kind, source, target, guess)), loss, rank, steps, lr)
-    further = torch.zeros(len(vector), dtype=torch.bool)
+    cost, score = _score(kind, vector, pivot, source, target, trim)
     if kind == "revolute":
-        vector, pivot, further = _continue_turn(vector, pivot, source, target, trim, loss, rank, steps, lr)
-    return vector, pivot, *_score(kind, vector, pivot, source, target, trim), further
+        return _continue_turn(vector, pivot, cost, score, source, target, trim, loss, rank, steps, lr)
+    return vector, pivot, cost, score, torch.zeros(len(vector), dtype=torch.bool)
 
 
 HIDDEN_FIT_DISTANCES = (0.5, 1.0, 2.0, 3.0)

@@ -114,3 +114,18 @@ def test_smoke_run_real_env(tmp_path):
     assert end["event"] == "end" and end["step"] == 300 and end["eval/episode_length"] > 0
     assert (run / "checkpoint.pt").is_file()
     # (`--resume` is the stand-in test's: the same code path, without a second minute of start-up.)
+
+
+def test_log_readers_drop_the_steps_a_resume_superseded(tmp_path):
+    # A run stopped at step 2700 resumes from its checkpoint at 2000 and logs 2500 again.
+    from agents.rl.policy import _segment_ends
+    from agents.rl.run_log import read_log
+
+    records = [{"step": 0, "event": "start"}, *({"step": s, "time/elapsed_s": s / 10} for s in (1000, 2000, 2500)),
+               {"step": 2000, "event": "resume"}, {"step": 2500, "time/elapsed_s": 40.0}]
+    (tmp_path / "log.jsonl").write_text("".join(json.dumps(r) + "\n" for r in records))
+    kept = read_log(tmp_path)
+    assert [r["step"] for r in kept] == [0, 1000, 2000, 2000, 2500]
+    assert kept[-1]["time/elapsed_s"] == 40.0  # the resumed segment's record, not the lost one
+    # The wall time then counts the first segment up to the checkpoint the resume started from.
+    assert sum(_segment_ends([r["time/elapsed_s"] for r in kept if "time/elapsed_s" in r])) == 200.0 + 40.0

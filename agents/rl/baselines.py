@@ -14,7 +14,6 @@ had is in its checkpoint (`frames`, `updates`) and log, so the table can say how
 from __future__ import annotations
 
 import dataclasses
-import json
 import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -93,9 +92,11 @@ def plot_summary(logs: dict[str, Path], out: Path) -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from agents.rl.run_log import log_records
+
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
     for name, log in sorted(logs.items()):
-        records = [json.loads(line) for line in log.read_text().splitlines() if line.strip()]
+        records = log_records(log)
         for ax, key in zip(axes, ("eval/return", "train/episode_reward")):
             _plot_series(ax, records, key, name)
     axes[0].set(xlabel="env steps", ylabel="return", title="held-out eval (deterministic)")

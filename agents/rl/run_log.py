@@ -48,7 +48,19 @@ class RunLog:
             self._tb.close()
 
 
+def log_records(path: Path) -> list[dict]:
+    """The records of a log file (a run's `log.jsonl` or a published copy), without those a later
+    resume superseded: a run stopped between checkpoints had logged steps past the checkpoint it
+    resumes from, and the resume logs those steps again."""
+    records = []
+    with open(path) as f:
+        for record in (json.loads(line) for line in f if line.strip()):
+            if record.get("event") == "resume":
+                records = [r for r in records if r["step"] <= record["step"]]
+            records.append(record)
+    return records
+
+
 def read_log(run_dir: Path) -> list[dict]:
-    """All records of a run's `log.jsonl`."""
-    with open(Path(run_dir) / LOG_FILE) as f:
-        return [json.loads(line) for line in f if line.strip()]
+    """The records of a run's `log.jsonl` (`log_records`)."""
+    return log_records(Path(run_dir) / LOG_FILE)

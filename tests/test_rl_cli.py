@@ -36,7 +36,7 @@ def read_log(run: Path) -> list[dict]:
 def test_tqc_raw_jp_smoke_run_then_resume(tmp_path):
     run = tmp_path / "tqc__raw_jp__0__smoke"
     common = ["--log.root", str(tmp_path), *FAST]
-    first = train_rl("--algo", "tqc", "--obs", "raw_jp", "--steps", "300", "--seed", "0",
+    first = train_rl("--algo", "tqc", "--obs", "raw_jp", "--steps", "250", "--seed", "0",
                      "--env.env-id", STANDIN, "--run-name", run.name, *common)
     assert first.returncode == 0, first.stderr[-3000:]
     assert (run / "checkpoint.pt").is_file() and (run / "replay.pt").is_file()
@@ -47,19 +47,21 @@ def test_tqc_raw_jp_smoke_run_then_resume(tmp_path):
     assert any(k.startswith("train/") for k in keys) and any(k.startswith("time/") for k in keys)
     assert "eval/success_rate" in keys
     end = records[-1]
-    assert end["event"] == "end" and end["step"] == 300 and 0.0 <= end["eval/success_rate"] <= 1.0
+    assert end["event"] == "end" and end["step"] == 250 and 0.0 <= end["eval/success_rate"] <= 1.0
     updates_before = [r["train/updates"] for r in records if "train/updates" in r][-1]
-    # Updates start with the batch that completes the 100-step warm-up: (300 - 50) x 0.2.
-    assert updates_before == 50
+    # Updates start with the batch that completes the 100-step warm-up: (250 - 50) x 0.2.
+    assert updates_before == 40
 
     second = train_rl("--resume", str(run), "--steps", "400", *common)
     assert second.returncode == 0, second.stderr[-3000:]
     records = read_log(run)
     resume = next(r for r in records if r.get("event") == "resume")
-    assert resume["step"] == 300 and resume["resume_note"] is None  # replay buffer restored, nothing lost
+    assert resume["step"] == 250 and resume["resume_note"] is None  # replay buffer restored, nothing lost
+    # After the resume, records fall on multiples of --log.every (100) from step 0, as without one.
+    assert [r["step"] for r in records if "train/updates" in r and r["step"] > 250] == [300, 400]
     assert records[-1]["event"] == "end" and records[-1]["step"] == 400
     updates_after = [r["train/updates"] for r in records if "train/updates" in r][-1]
-    assert updates_after == updates_before + 20  # no second warm-up: it continued training at once
+    assert updates_after == updates_before + 30  # no second warm-up: it continued training at once
 
     # The evaluator's view: export the actor alone, load it as an Agent, act on a stand-in observation.
     from agents.rl.policy import export_policy, load_policy

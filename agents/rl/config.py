@@ -168,6 +168,9 @@ class TrainConfig:
             raise ValueError(f"--steps must be positive, got {self.steps}")
         if self.env.num_workers < 1 or self.env.num_envs < 1:
             raise ValueError("--env.num-workers and --env.num-envs must be >= 1")
+        if self.log.every < 1 or self.log.checkpoint_every < 1 or self.eval.every < 0:
+            raise ValueError("--log.every and --log.checkpoint-every must be >= 1, --eval.every >= 0 "
+                             f"(got {self.log.every}, {self.log.checkpoint_every}, {self.eval.every})")
         if self.algo == "tqc":
             drop = self.loss.top_quantiles_to_drop_per_net
             if not 0 <= drop < self.loss.num_quantiles:

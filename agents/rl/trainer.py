@@ -130,9 +130,11 @@ class Trainer:
         collector = factories.make_collector(cfg, self.actor, frames_done=self.frames, env=self._train_env)
         progress = _progress_bar(cfg, self.frames)
         warmup_left = max(cfg.collector.init_random_frames - self.frames, 0)
-        next_log = self.frames + cfg.log.every
-        next_eval = self.frames + cfg.eval.every if cfg.eval.every > 0 else None
-        next_ckpt = self.frames + cfg.log.checkpoint_every
+        # On multiples of each interval, counted from step 0: a resumed run logs, evaluates and
+        # checkpoints at the steps an uninterrupted one would, so their curves line up.
+        next_log = _next_multiple(self.frames, cfg.log.every)
+        next_eval = _next_multiple(self.frames, cfg.eval.every) if cfg.eval.every > 0 else None
+        next_ckpt = _next_multiple(self.frames, cfg.log.checkpoint_every)
         window: dict[str, list] = {"loss": [], "episode_reward": [], "success": [], "episode_length": []}
         timers = {"collect": 0.0, "update": 0.0, "eval": 0.0}
         start, tick = time.perf_counter(), time.perf_counter()
@@ -181,6 +183,11 @@ class Trainer:
         if self._eval_env is not None:
             self._eval_env.close()
         return last_eval
+
+
+def _next_multiple(frames: int, every: int) -> int:
+    """The first multiple of `every` after `frames`."""
+    return (frames // every + 1) * every
 
 
 def _progress_bar(cfg: TrainConfig, initial: int):

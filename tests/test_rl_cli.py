@@ -119,7 +119,7 @@ def test_smoke_run_real_env(tmp_path):
 
 
 def test_log_readers_drop_the_steps_a_resume_superseded(tmp_path):
-    # A run stopped at step 2700 resumes from its checkpoint at 2000 and logs 2500 again.
+    # A run stopped after logging step 2500 resumes from its checkpoint at 2000 and logs 2500 again.
     from agents.rl.policy import _segment_ends
     from agents.rl.run_log import read_log
 

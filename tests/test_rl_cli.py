@@ -30,6 +30,7 @@ def train_rl(*args: str, timeout: float = 240) -> subprocess.CompletedProcess:
 
 
 def read_log(run: Path) -> list[dict]:
+    """Every line of the run's log file as written (`agents.rl.run_log.read_log` drops superseded ones)."""
     return [json.loads(line) for line in (run / "log.jsonl").read_text().splitlines()]
 
 
@@ -121,12 +122,12 @@ def test_smoke_run_real_env(tmp_path):
 def test_log_readers_drop_the_steps_a_resume_superseded(tmp_path):
     # A run stopped after logging step 2500 resumes from its checkpoint at 2000 and logs 2500 again.
     from agents.rl.policy import _segment_ends
-    from agents.rl.run_log import read_log
+    from agents.rl.run_log import read_log as read_kept_log
 
     records = [{"step": 0, "event": "start"}, *({"step": s, "time/elapsed_s": s / 10} for s in (1000, 2000, 2500)),
                {"step": 2000, "event": "resume"}, {"step": 2500, "time/elapsed_s": 40.0}]
     (tmp_path / "log.jsonl").write_text("".join(json.dumps(r) + "\n" for r in records))
-    kept = read_log(tmp_path)
+    kept = read_kept_log(tmp_path)
     assert [r["step"] for r in kept] == [0, 1000, 2000, 2000, 2500]
     assert kept[-1]["time/elapsed_s"] == 40.0  # the resumed segment's record, not the lost one
     # The wall time then counts the first segment up to the checkpoint the resume started from.

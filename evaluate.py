@@ -54,6 +54,9 @@ class EvalConfig:
     """Folder for one mp4 per episode from a ManiSkill render camera."""
     seed: int = 0
     """Base seed: task episode k uses seed + k, for every policy alike."""
+    num_points: int | None = None
+    """Points per goal cloud (default: the env's 2048, which the table and the RL policies use). A
+    denser cloud shows small handles the default misses: see results/ablations/README.md, `n8192_*`."""
     merge_into: Path | None = None
     """An earlier result JSON (e.g. results/eval.json): replace its rows of `--policies` by this run's
     (same tasks, episodes, split and seed, checked) and re-render it, instead of writing a new file.
@@ -65,6 +68,11 @@ def main(cfg: EvalConfig) -> dict:
 
     if cfg.episodes < 1:
         raise SystemExit(f"--episodes must be >= 1, got {cfg.episodes}")
+    if cfg.num_points is not None and cfg.num_points < 1:
+        raise SystemExit(f"--num-points must be >= 1, got {cfg.num_points}")
+    if cfg.table and cfg.num_points is not None and cfg.out is None:
+        raise SystemExit("--table with --num-points would overwrite the default table (the env's default "
+                         "resolution): give --out")
     if cfg.workers < 1:
         raise SystemExit(f"--workers must be >= 1, got {cfg.workers}")
     try:
@@ -98,7 +106,8 @@ def main(cfg: EvalConfig) -> dict:
     jobs = ev.plan_jobs(runnable, tasks, by_task, cfg.episodes, cfg.seed)
     if not jobs:
         raise SystemExit("nothing to evaluate: no instances for the chosen tasks and split")
-    settings = ev.EnvSettings(cfg.asset_source, dataset_dir, cfg.split, str(cfg.record) if cfg.record else None)
+    settings = ev.EnvSettings(cfg.asset_source, dataset_dir, cfg.split, str(cfg.record) if cfg.record else None,
+                              cfg.num_points)
 
     t0 = time.perf_counter()
     rows = ev.run_jobs(jobs, settings, workers=cfg.workers)
@@ -131,7 +140,7 @@ def _merge(new: dict, path: Path) -> dict:
     """`path`'s result with the rows of `new`'s policies replaced by `new`'s; the merge is logged in
     `meta.merges`."""
     old = json.loads(path.read_text())
-    for key in ("split", "asset_source", "episodes", "seed", "dataset_dir"):
+    for key in ("split", "asset_source", "episodes", "seed", "dataset_dir", "num_points"):
         if old["config"].get(key) != new["config"].get(key):
             raise SystemExit(f"--merge-into {path}: its {key} is {old['config'].get(key)!r}, this run's "
                              f"{new['config'].get(key)!r}; rerun with the same flags")

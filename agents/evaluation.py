@@ -202,6 +202,8 @@ class EnvSettings:
     dataset_dir: str | None = None
     split: str = "test"
     record_dir: str | None = None
+    num_points: int | None = None
+    """Points per goal cloud (the env's `num_points`); None: the env's default."""
 
 
 def make_suite_env(task: str, obs_mode: str, settings: EnvSettings):
@@ -214,6 +216,8 @@ def make_suite_env(task: str, obs_mode: str, settings: EnvSettings):
         kwargs["dataset_dir"] = settings.dataset_dir
     if settings.record_dir:
         kwargs["render_mode"] = "rgb_array"
+    if settings.num_points is not None:
+        kwargs["num_points"] = settings.num_points
     return gym.make(get_task(task).env_id, **kwargs)
 
 

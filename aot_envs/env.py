@@ -170,6 +170,8 @@ class AOTEnv(BaseEnv):
         self.task_spec = get_task(task)
         self.aot_obs_mode = obs_mode
         self.num_points = int(num_points)
+        if self.num_points < 1:
+            raise ValueError(f"num_points must be >= 1, got {num_points}")
         self.camera_spec = camera
         self._aot_provider = self._resolve_aot_provider(obs_mode, aot_provider)
         if instances is None:

@@ -58,7 +58,8 @@ def dump(cfg: Dump) -> None:
     if not episodes:
         raise SystemExit(f"{cfg.eval} has no aotnet episodes")
     c = result["config"]
-    settings = EnvSettings(asset_source=c["asset_source"], dataset_dir=c.get("dataset_dir"), split=c["split"])
+    settings = EnvSettings(asset_source=c["asset_source"], dataset_dir=c.get("dataset_dir"), split=c["split"],
+                           num_points=c.get("num_points"))
     envs, rows = {}, []
     for e in tqdm(episodes, desc="dump"):
         if e["task"] not in envs:

@@ -36,6 +36,11 @@ def test_unknown_obs_mode_lists_the_valid_ones_before_building_anything():
         assert mode in str(e.value)
 
 
+def test_a_cloud_of_no_points_is_refused_before_building_anything():
+    with pytest.raises(ValueError, match="num_points must be >= 1"):
+        gym.make("AOT/OpenDoor-v0", num_points=0)
+
+
 def test_docs_are_generated_from_the_task_table():
     text = render_docs()
     for task in ALL_TASKS:

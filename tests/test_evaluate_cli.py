@@ -38,6 +38,8 @@ def test_oracle_and_aotnet_end_to_end(tmp_path):
 @pytest.mark.parametrize("flags, message", [
     (dict(policies="oracle,alphago"), "valid policies"),
     (dict(tasks="OpenTheFridge"), "valid tasks"),
+    (dict(num_points=0), "--num-points must be >= 1"),
+    (dict(table=True, num_points=8192), "give --out"),
 ])
 def test_bad_flags_are_refused(flags, message, capsys):
     with pytest.raises(SystemExit, match=message):

@@ -232,3 +232,12 @@ def test_the_table_header_names_the_latest_run_of_each_merged_policy():
     head = render_markdown(result).split("## Average")[0]
     assert "git aaaaaaaaaa" in head  # the first run, for the rows never re-run
     assert "oracle on git bbbbbbbbbb (2026-12-20); aotnet on git cccccccccc (2026-12-21)" in head
+
+
+def test_env_settings_reach_gym_make(monkeypatch):
+    calls = []
+    monkeypatch.setattr(gym, "make", lambda env_id, **kw: calls.append(dict(kw, env_id=env_id)))
+    ev.make_suite_env("OpenDoor", "raw", ev.EnvSettings(num_points=300))
+    ev.make_suite_env("OpenDoor", "raw", ev.EnvSettings())
+    assert calls[0]["env_id"] == "AOT/OpenDoor-v0" and calls[0]["num_points"] == 300
+    assert "num_points" not in calls[1]  # the default leaves the env's own

@@ -606,6 +606,22 @@ the way the first did)."""
 DISTINCT_APPROACH_COS = 0.7
 
 
+PIVOT_CLOSING_COS = 0.7
+"""A pinch whose closing lies within acos(this) of a revolute axis, nearer the axis than the
+controller's `orientation_radius`, holds the part only by its pads' friction about that axis."""
+
+
+def pivots_in_pinch(grasp: np.ndarray, kin: KinematicModel) -> bool:
+    """Whether a pinch (4, 4) turns about its pads instead of turning the part: it closes along a
+    revolute axis (`PIVOT_CLOSING_COS`) within `orientation_radius` of it, where the controller
+    measures the part's travel by the hand's turn (the lever of procedural switch 100020 stayed at
+    0 while the hand turned 0.7 rad, and the opening ended "done")."""
+    if kin.joint_type != "revolute":
+        return False
+    near = kin.radius(grasp[:3, 3]) < ControllerConfig().orientation_radius
+    return bool(near and abs(grasp[:3, 1] @ kin.axis) > PIVOT_CLOSING_COS)
+
+
 def drop_repeats(grasps: list[GroundedGrasp]) -> list[GroundedGrasp]:
     """`grasps` without those that repeat an earlier one (`DISTINCT_GRASP_M`), order kept."""
     kept: list[GroundedGrasp] = []
@@ -638,7 +654,7 @@ def ground_grasps(points: np.ndarray, kin: KinematicModel, front: np.ndarray | N
     not, and lost none); then pinches before hooks (a hook is for a handle no pinch reaches: on three
     procedural washing-machine doors the hook lost the handle at 3% open, and a backed-off pinch
     opened them); with leverage before
-    without; an opening path clear of the rest of the object (`path_collisions`) before one that
+    without (a pinch that closes along a revolute axis near it has none: `pivots_in_pinch`); an opening path clear of the rest of the object (`path_collisions`) before one that
     jams; planned depth before backed off; then kind, a protrusion's leverage (`SHORT_LEVER_FRACTION`:
     labelled handles keep their place) and candidate order. The rest follow by how obstructed they
     are. A grasp that repeats a better one is dropped (`drop_repeats`): the list is
@@ -685,9 +701,12 @@ def ground_grasps(points: np.ndarray, kin: KinematicModel, front: np.ndarray | N
     for index, (rank, g) in enumerate(candidates):
         hits, grasp = _least_obstructed_depth(g.grasp, blockers, sweep, closed=g.mode == "hook")
         # No leverage: a grasp within a finger pad's width of a revolute axis (a faucet's hub, a
-        # pinched toggle) turns inside the fingers, so a small part's push at its end comes first.
+        # pinched toggle) turns inside the fingers, so a small part's push at its end comes first;
+        # so does a pinch near the axis that closes along it (`pivots_in_pinch`).
         # (Preferring leverage more broadly moved door grasps off their handles.)
-        no_leverage = kin.joint_type == "revolute" and kin.radius(grasp[:3, 3]) < 2 * FINGER_PAD_HALF_WIDTH_M
+        no_leverage = kin.joint_type == "revolute" and (
+            kin.radius(grasp[:3, 3]) < 2 * FINGER_PAD_HALF_WIDTH_M
+            or (g.mode == "grasp" and pivots_in_pinch(grasp, kin)))
         # Among what protrudes, a handle is where the leverage is (`SHORT_LEVER_FRACTION`).
         short_lever = (g.kind == "handle" and index >= labelled
                        and kin.radius(g.grasp[:3, 3]) < SHORT_LEVER_FRACTION * handle_lever)

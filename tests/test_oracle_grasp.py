@@ -8,7 +8,7 @@ from agents.controller import MAX_SAG_LEAD_RAD, ControllerConfig, InteractionCon
 from agents.oracle import (COLLISION_TOLERANCE, DISTINCT_GRASP_M, TURNED_CLOSINGS, IndexedPoints, _grasp_pose,
                            _grip_continues_past_fingers, fingertip_collisions,
                            _hooks, _pieces, _turned_about_approach, gripper_collisions,
-                           ground_grasp, ground_grasps, path_collisions)
+                           ground_grasp, ground_grasps, path_collisions, pivots_in_pinch)
 
 
 def box_surface(lo, hi, step=0.005) -> np.ndarray:
@@ -455,6 +455,20 @@ def test_a_toggle_lever_too_small_to_pinch_with_leverage_is_pushed_at_its_end():
     assert kin.radius(g.grasp[:3, 3]) >= 0.022  # two finger pads' half widths: leverage
     np.testing.assert_allclose(g.grasp[:3, 2], [1.0, 0.0, 0.0], atol=0.05)  # approached from the front
     # A door's bar handle has leverage: it is still pinched (test_door_bar_is_pinched_across_from_the_front).
+
+
+def test_a_pinch_closing_along_a_nearby_revolute_axis_pivots_on_its_pads():
+    # A pose at (x, 0, 0) approached along -x; its closing (TCP y) along the axis, or across it.
+    def pinch(x: float, closing: np.ndarray) -> np.ndarray:
+        return _grasp_pose(np.array([-1.0, 0.0, 0.0]), closing, np.array([x, 0.0, 0.0]))
+    along, across = np.array([0.0, 0.0, 1.0]), np.array([0.0, 1.0, 0.0])
+    lever = KinematicModel("revolute", np.array([0.0, 0.0, 1.0]), np.zeros(3), 0.6)
+    assert pivots_in_pinch(pinch(0.03, along), lever)  # 3 cm from the axis: the pads pivot
+    assert pivots_in_pinch(pinch(0.03, -along), lever)  # either way along it
+    assert not pivots_in_pinch(pinch(0.03, across), lever)  # across it: a wrench
+    assert not pivots_in_pinch(pinch(0.30, along), lever)  # a door's level bar: the arc drags it
+    slide = KinematicModel("prismatic", np.array([0.0, 0.0, 1.0]), np.zeros(3), 0.3)
+    assert not pivots_in_pinch(pinch(0.03, along), slide)
 
 
 def test_a_grasp_whose_opening_path_jams_on_the_object_gives_way_to_a_clear_one():

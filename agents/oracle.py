@@ -653,9 +653,9 @@ def ground_grasps(points: np.ndarray, kin: KinematicModel, front: np.ndarray | N
     lids as they rose: on the procedural test split the hook opened 3 trash-can lids that pinches had
     not, and lost none); then pinches before hooks (a hook is for a handle no pinch reaches: on three
     procedural washing-machine doors the hook lost the handle at 3% open, and a backed-off pinch
-    opened them); with leverage before
-    without (a pinch that closes along a revolute axis near it has none: `pivots_in_pinch`); an opening path clear of the rest of the object (`path_collisions`) before one that
-    jams; planned depth before backed off; then kind, a protrusion's leverage (`SHORT_LEVER_FRACTION`:
+    opened them); with leverage before without (a pinch that closes along a revolute axis near it
+    has none: `pivots_in_pinch`); an opening path clear of the rest of the object
+    (`path_collisions`) before one that jams; planned depth before backed off; then kind, a protrusion's leverage (`SHORT_LEVER_FRACTION`:
     labelled handles keep their place) and candidate order. The rest follow by how obstructed they
     are. A grasp that repeats a better one is dropped (`drop_repeats`): the list is
     what the controller falls back on when a grasp fails.

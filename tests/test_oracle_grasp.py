@@ -465,7 +465,7 @@ def test_a_pinch_closing_along_a_nearby_revolute_axis_pivots_on_its_pads():
     lever = KinematicModel("revolute", np.array([0.0, 0.0, 1.0]), np.zeros(3), 0.6)
     assert pivots_in_pinch(pinch(0.03, along), lever)  # 3 cm from the axis: the pads pivot
     assert pivots_in_pinch(pinch(0.03, -along), lever)  # either way along it
-    assert not pivots_in_pinch(pinch(0.03, across), lever)  # across it: a wrench
+    assert not pivots_in_pinch(pinch(0.03, across), lever)  # across it: the pads push the part round
     assert not pivots_in_pinch(pinch(0.30, along), lever)  # a door's level bar: the arc drags it
     slide = KinematicModel("prismatic", np.array([0.0, 0.0, 1.0]), np.zeros(3), 0.3)
     assert not pivots_in_pinch(pinch(0.03, along), slide)

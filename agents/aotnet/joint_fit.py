@@ -268,9 +268,10 @@ def _continue_turn(vector: Tensor, pivot: Tensor, cost: Tensor, score: Tensor, s
     score (K,)), plus fits that turn further about the best one's axis when it stopped near the
     largest start angle (`TURN_CONTINUE_FRACTION`): restarted `TURN_EXTENSIONS` past its angle, with
     pivots from the centroids, and kept only where their trimmed Chamfer is lower than the best
-    fit's. A bucket handle that swings 2.3-2.9 rad came out at 1.8-1.9, its pivot 4-10 cm off. Only the best axis is followed, and only to a better fit:
-    larger starts in every direction found half-turn flips (`REVOLUTE_ANGLES`), and a further turn that
-    is only as good trades the Chamfer for the attachment prior (a faucet's lever turned 3 rad).
+    fit's. A bucket handle that swings 2.3-2.9 rad came out at 1.8-1.9, its pivot 4-10 cm off.
+    Only the best axis is followed, and only to a better fit: larger starts in every direction
+    found half-turn flips (`REVOLUTE_ANGLES`), and a further turn that is only as good trades the
+    Chamfer for the attachment prior (a faucet's lever turned 3 rad).
     Returns the same five for the K' rows kept, the last (K',) bool: the row is a further turn."""
     best = int(score.argmin())
     angle = vector[best].norm()

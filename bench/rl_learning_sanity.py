@@ -21,6 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
+from agents.rl.run_log import read_log
+
 REPO = Path(__file__).resolve().parents[1]
 STEPS, EVERY, EPISODES, SEED = 5000, 1000, 20, 0
 OUT = REPO / "results" / "bench" / "rl_learning_sanity.json"
@@ -37,7 +39,7 @@ def ours(bootstrap: bool) -> list[float]:
             args.append("--loss.no-bootstrap-at-success")
         env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(REPO / "tests"), str(REPO)]), PYTHONWARNINGS="ignore")
         subprocess.run(args, cwd=REPO, env=env, check=True, capture_output=True)
-        records = [json.loads(line) for line in (Path(tmp) / "sanity" / "log.jsonl").read_text().splitlines()]
+        records = read_log(Path(tmp) / "sanity")
     by_step = {r["step"]: r["eval/success_rate"] for r in records if "eval/success_rate" in r}
     return [by_step[s] for s in sorted(by_step)][: STEPS // EVERY]
 

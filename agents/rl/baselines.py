@@ -112,11 +112,12 @@ def plot_summary(logs: dict[str, Path], out: Path) -> Path:
 def publish(run: Path, algo: str, obs: str, sweep: SweepConfig) -> Path:
     """Export the run's policy for the evaluator, keep a copy of its log beside its plot, plot it."""
     from agents.rl.policy import export_policy
+    from agents.rl.run_log import LOG_FILE
 
     export_policy(run, sweep.export_dir / f"{algo}__{obs}.pt")
     log = sweep.plot_dir / f"{run.name}.jsonl"
     log.parent.mkdir(parents=True, exist_ok=True)
-    shutil.copyfile(run / "log.jsonl", log)
+    shutil.copyfile(run / LOG_FILE, log)
     plot_learning_curve(run, sweep.plot_dir / f"{run.name}.png")
     return log
 

@@ -21,12 +21,24 @@ def git_commit() -> str | None:
         return None
 
 
+def git_dirty() -> bool | None:
+    """Whether tracked files differ from HEAD (the commit alone does not say what ran), or None
+    outside a git checkout."""
+    try:
+        return bool(subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=REPO,
+                                   capture_output=True, text=True, check=True).stdout.strip())
+    except (OSError, subprocess.CalledProcessError):
+        return None
+
+
 def run_record(wall_s: float) -> dict:
-    """This process's command line, the wall time it took (s), the CPU count, the commit and the UTC date."""
+    """This process's command line, the wall time it took (s), the CPU count, the commit (and whether
+    tracked files differed from it) and the UTC date."""
     return {
         "command": "python " + " ".join(shlex.quote(a) for a in sys.argv),
         "wall_s": round(wall_s, 1),
         "cpu_count": os.cpu_count(),
         "git_commit": git_commit() or "unknown",
+        "git_dirty": git_dirty(),
         "date": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
     }

@@ -264,3 +264,22 @@ def test_generator_imports_neither_aot_core_nor_sapien(tmp_path):
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=Path(__file__).parents[1])
     assert result.returncode == 0, result.stdout + result.stderr
     assert (tmp_path / "proc_Kettle_1" / "mobility.urdf").is_file()
+
+
+def test_a_drawer_under_doors_is_flush_with_them():
+    """A french-door fridge's freezer drawer has its front's face in the doors' plane (give or take a
+    shaker front's raised rails, 0.3 of its panel's 1.5-2.5 cm). Recessed under their thicker panels
+    (until generator version 3), its edge pull sat 2 mm under the doors' bottom edge and 2 cm behind
+    their faces, where no finger fits (`proc_Refrigerator_100018`: the oracle failed)."""
+    from aot_envs.assets.procedural.generate import _rng
+
+    checked = 0
+    for seed in split_seeds("test", DEFAULT_N_PER_CATEGORY["test"]):
+        model = GENERATORS["Refrigerator"](_rng("Refrigerator", seed), seed)
+        if model.styles.get("layout") != "french":
+            continue
+        faces = {name: min(float(piece[..., 0].min()) for link in model.links for part in link.parts
+                           if part.name == name for piece in part.pieces) for name in ("drawer", "door")}
+        assert faces["door"] - 0.3 * 0.025 - 1e-3 <= faces["drawer"] <= faces["door"] + 1e-3, (seed, faces)
+        checked += 1
+    assert checked >= 3

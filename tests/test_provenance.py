@@ -3,7 +3,7 @@
 import re
 import sys
 
-from agents.provenance import git_commit, run_record
+from agents.provenance import git_commit, git_dirty, run_record
 
 
 def test_run_record_names_the_command_commit_and_wall_time(monkeypatch):
@@ -14,4 +14,22 @@ def test_run_record_names_the_command_commit_and_wall_time(monkeypatch):
     commit = git_commit()
     assert record["git_commit"] == (commit or "unknown")
     assert commit is None or re.fullmatch(r"[0-9a-f]{40}", commit)
+    assert record["git_dirty"] == git_dirty() and record["git_dirty"] in (True, False, None)
     assert re.fullmatch(r"\d{4}-\d\d-\d\dT\d\d:\d\d:\d\dZ", record["date"])
+
+
+def test_git_dirty_sees_an_edit_to_a_tracked_file(tmp_path, monkeypatch):
+    import subprocess
+
+    import agents.provenance as provenance
+
+    run = lambda *a: subprocess.run(["git", *a], cwd=tmp_path, check=True, capture_output=True)
+    run("init", "-q")
+    (tmp_path / "f.txt").write_text("a\n")
+    run("add", "f.txt")
+    run("-c", "user.email=t@t", "-c", "user.name=t", "commit", "-qm", "x")
+    monkeypatch.setattr(provenance, "REPO", tmp_path)
+    (tmp_path / "new.txt").write_text("untracked\n")
+    assert provenance.git_dirty() is False  # untracked files are not what ran
+    (tmp_path / "f.txt").write_text("b\n")
+    assert provenance.git_dirty() is True

@@ -256,7 +256,7 @@ def refrigerator(rng: np.random.Generator, seed: int) -> ObjectModel:
     else:  # french doors over a freezer drawer
         # The front overlays the carcass by t - 4 mm on every side: keep its top edge below the doors.
         add_drawer(model, model.body, rng, Rect(y0 + t, y1 - t, z0 + t, split - 0.003 - t), x_front, D - 2 * t - 0.02,
-                   _pick(rng, ("bar", "edge_pull")), style, overlay=t - 0.004)
+                   _pick(rng, ("bar", "edge_pull")), style, overlay=t - 0.004, face_depth=thick)
         for r, side in zip(split_double(Rect(y0, y1, split + 0.003, z1), thick), ("left", "right")):
             door(r, side)
     model.styles.update(layout=layout, handle=handle)

@@ -172,13 +172,22 @@ def add_door(model: ObjectModel, parent: Link, rng: np.random.Generator, r: Rect
 
 
 def add_drawer(model: ObjectModel, parent: Link, rng: np.random.Generator, r: Rect, x_front: float,
-               depth: float, handle_style: str, style: Style, overlay: float = 0.0) -> Link:
-    """A drawer in opening `r` (front plane x = `x_front`), running `depth` deep, pulled out along -x."""
+               depth: float, handle_style: str, style: Style, overlay: float = 0.0,
+               face_depth: float | None = None) -> Link:
+    """A drawer in opening `r` (front plane x = `x_front`), running `depth` deep, pulled out along -x.
+    `face_depth`: how far in front of the carcass its front's face stands (default: the front panel's
+    thickness, 1.5-2.5 cm). A drawer under doors takes their thickness, so that its face is flush
+    with theirs: recessed under them, its handle had no room for a finger above it."""
     link = model.add_link("drawer", SLIDER)
     tf = rng.uniform(0.015, 0.025)
     x_back = x_front - GAP
+    panel_back = x_back if face_depth is None or face_depth <= tf else x_back - face_depth + tf
+    x_face = panel_back - tf
     front = r.grow(overlay)
-    solid, _ = panel_pieces(str(rng.choice(["flat", "shaker"])), x_back - tf, x_back, front, rng)
+    solid, _ = panel_pieces(str(rng.choice(["flat", "shaker"])), x_face, panel_back, front, rng)
+    if panel_back < x_back:  # the front's body fills the depth behind its panel
+        solid.append(mesh.box((0.5 * (panel_back + x_back), 0.5 * (front.y0 + front.y1), 0.5 * (front.z0 + front.z1)),
+                              (x_back - panel_back, front.width, front.height), 0.002))
     c, ts = 0.006, 0.012  # running clearance and board thickness of the drawer box
     y0, y1, z0 = r.y0 + c, r.y1 - c, r.z0 + c
     z1 = r.z1 - max(c, 0.25 * r.height)
@@ -191,7 +200,7 @@ def add_drawer(model: ObjectModel, parent: Link, rng: np.random.Generator, r: Re
         mesh.box((x1 - ts / 2, ym, zm), (ts, y1 - y0 - 2 * ts, z1 - z0), 0.002),
     ]
     model.add(link, "drawer", solid + box, style.front_material, style.front)
-    centre = np.array([x_back - tf, 0.5 * (r.y0 + r.y1), 0.5 * (r.z0 + r.z1)])
+    centre = np.array([x_face, 0.5 * (r.y0 + r.y1), 0.5 * (r.z0 + r.z1)])
     anchor = centre.copy()
     if handle_style == "edge_pull":
         anchor[2] = front.z1 - 0.012

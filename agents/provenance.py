@@ -22,10 +22,11 @@ def git_commit() -> str | None:
 
 
 def git_dirty() -> bool | None:
-    """Whether tracked files differ from HEAD (the commit alone does not say what ran), or None
-    outside a git checkout."""
+    """Whether tracked files other than docs and results differ from HEAD (then the commit alone
+    does not say what ran), or None outside a git checkout."""
     try:
-        return bool(subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=REPO,
+        return bool(subprocess.run(["git", "status", "--porcelain", "--untracked-files=no", "--", ".",
+                                    ":!*.md", ":!results"], cwd=REPO,
                                    capture_output=True, text=True, check=True).stdout.strip())
     except (OSError, subprocess.CalledProcessError):
         return None

@@ -18,7 +18,7 @@ def test_run_record_names_the_command_commit_and_wall_time(monkeypatch):
     assert re.fullmatch(r"\d{4}-\d\d-\d\dT\d\d:\d\d:\d\dZ", record["date"])
 
 
-def test_git_dirty_sees_an_edit_to_a_tracked_file(tmp_path, monkeypatch):
+def test_git_dirty_sees_an_edit_to_tracked_code_only(tmp_path, monkeypatch):
     import subprocess
 
     import agents.provenance as provenance
@@ -30,6 +30,13 @@ def test_git_dirty_sees_an_edit_to_a_tracked_file(tmp_path, monkeypatch):
     run("-c", "user.email=t@t", "-c", "user.name=t", "commit", "-qm", "x")
     monkeypatch.setattr(provenance, "REPO", tmp_path)
     (tmp_path / "new.txt").write_text("untracked\n")
-    assert provenance.git_dirty() is False  # untracked files are not what ran
+    (tmp_path / "notes.md").write_text("a\n")
+    (tmp_path / "results").mkdir()
+    (tmp_path / "results" / "r.json").write_text("{}\n")
+    run("add", "notes.md", "results/r.json")
+    run("-c", "user.email=t@t", "-c", "user.name=t", "commit", "-qm", "y")
+    (tmp_path / "notes.md").write_text("b\n")  # docs and results are not what ran either
+    (tmp_path / "results" / "r.json").write_text("[]\n")
+    assert provenance.git_dirty() is False  # (and untracked files are not)
     (tmp_path / "f.txt").write_text("b\n")
     assert provenance.git_dirty() is True

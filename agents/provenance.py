@@ -12,24 +12,24 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 
 
-def git_commit() -> str | None:
-    """The repository's HEAD commit, or None outside a git checkout."""
+def _git(*args: str) -> str | None:
+    """`git <args>`'s stripped output in the repository, or None outside a git checkout."""
     try:
-        return subprocess.run(["git", "rev-parse", "HEAD"], cwd=REPO, capture_output=True, text=True,
-                              check=True).stdout.strip()
+        return subprocess.run(["git", *args], cwd=REPO, capture_output=True, text=True, check=True).stdout.strip()
     except (OSError, subprocess.CalledProcessError):
         return None
+
+
+def git_commit() -> str | None:
+    """The repository's HEAD commit, or None outside a git checkout."""
+    return _git("rev-parse", "HEAD")
 
 
 def git_dirty() -> bool | None:
     """Whether tracked files other than docs and results differ from HEAD (then the commit alone
     does not say what ran), or None outside a git checkout."""
-    try:
-        return bool(subprocess.run(["git", "status", "--porcelain", "--untracked-files=no", "--", ".",
-                                    ":!*.md", ":!results"], cwd=REPO,
-                                   capture_output=True, text=True, check=True).stdout.strip())
-    except (OSError, subprocess.CalledProcessError):
-        return None
+    status = _git("status", "--porcelain", "--untracked-files=no", "--", ".", ":!*.md", ":!results")
+    return None if status is None else bool(status)
 
 
 def run_record(wall_s: float) -> dict:

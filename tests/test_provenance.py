@@ -24,17 +24,18 @@ def test_git_dirty_sees_an_edit_to_tracked_code_only(tmp_path, monkeypatch):
     import agents.provenance as provenance
 
     run = lambda *a: subprocess.run(["git", *a], cwd=tmp_path, check=True, capture_output=True)
+    commit = lambda: run("-c", "user.email=t@t", "-c", "user.name=t", "commit", "-qm", "x")
     run("init", "-q")
     (tmp_path / "f.txt").write_text("a\n")
     run("add", "f.txt")
-    run("-c", "user.email=t@t", "-c", "user.name=t", "commit", "-qm", "x")
+    commit()
     monkeypatch.setattr(provenance, "REPO", tmp_path)
     (tmp_path / "new.txt").write_text("untracked\n")
     (tmp_path / "notes.md").write_text("a\n")
     (tmp_path / "results").mkdir()
     (tmp_path / "results" / "r.json").write_text("{}\n")
     run("add", "notes.md", "results/r.json")
-    run("-c", "user.email=t@t", "-c", "user.name=t", "commit", "-qm", "y")
+    commit()
     (tmp_path / "notes.md").write_text("b\n")  # docs and results are not what ran either
     (tmp_path / "results" / "r.json").write_text("[]\n")
     assert provenance.git_dirty() is False  # (and untracked files are not)

@@ -283,3 +283,45 @@ def test_a_drawer_under_doors_is_flush_with_them():
         assert faces["door"] - 0.3 * 0.025 - 1e-3 <= faces["drawer"] <= faces["door"] + 1e-3, (seed, faces)
         checked += 1
     assert checked >= 3
+
+
+def _surface_points(parts, spacing: float = 0.002) -> np.ndarray:
+    """(N, 3) points on the parts' pieces: each ring stack's rings, and points at most `spacing` m
+    apart on the straight sides between consecutive rings."""
+    out = [piece[-1] for part in parts for piece in part.pieces]
+    for piece in (piece for part in parts for piece in part.pieces):
+        for a, b in zip(piece[:-1], piece[1:]):
+            n = int(np.ceil(np.linalg.norm(b - a, axis=1).max() / spacing)) + 1
+            t = np.linspace(0, 1, n, endpoint=False)[:, None, None]
+            out.append((1 - t) * a + t * b)
+    return np.concatenate([p.reshape(-1, 3) for p in out])
+
+
+def test_a_bucket_bail_swings_clear_over_its_rim():
+    """Everywhere along the hinge axis, the bail (wire or grip sleeve) stays at least the fingers'
+    room farther from the axis than the body it swings over (wall and rim; the lugs carry the hinge),
+    so it passes the rim with room for the fingers that hold it. Drawn through the rim (until
+    generator version 4), it passed it only because self-collision is off, and the fingers holding it
+    jammed under the rim (`proc_Bucket_100018`: the oracle failed)."""
+    from aot_envs.assets.procedural.categories import BAIL_FINGER_ROOM_M
+    from aot_envs.assets.procedural.generate import _rng
+    from aot_envs.assets.procedural.mesh import orthonormal_frame
+
+    slab = 0.004  # m along the axis
+    for seed in split_seeds("test", DEFAULT_N_PER_CATEGORY["test"]):
+        model = GENERATORS["Bucket"](_rng("Bucket", seed), seed)
+        (joint,) = model.joints
+        u, v, _ = orthonormal_frame(joint.axis)  # (u, v, axis) right-handed
+
+        def cylindrical(p):  # (N,) along the axis, (N,) distance from it, (N,) angle about it
+            rel = p - joint.origin
+            return rel @ joint.axis, np.hypot(rel @ u, rel @ v), np.arctan2(rel @ v, rel @ u)
+
+        h_along, h_radius, h_angle = cylindrical(_surface_points(joint.child.parts))
+        b_along, b_radius, b_angle = cylindrical(_surface_points([p for p in model.body.parts if p.name != "lug"]))
+        rest = np.median(h_angle[h_radius > 0.05])
+        swept = (b_angle - rest) % (2 * np.pi) <= joint.upper  # body the bail passes over as it opens
+        inside = swept & (np.abs(b_along) < np.abs(h_along).max() - slab)
+        assert inside.sum() > 20, seed
+        gaps = [h_radius[np.abs(h_along - y) < slab].min() - r for y, r in zip(b_along[inside], b_radius[inside])]
+        assert min(gaps) >= BAIL_FINGER_ROOM_M - 1e-3, (seed, min(gaps))

@@ -504,6 +504,13 @@ def trash_can(rng: np.random.Generator, seed: int) -> ObjectModel:
     return model
 
 
+BAIL_FINGER_ROOM_M = 0.015
+"""Room between a bucket's bail (its wire or grip sleeve) and its rim, for the fingers that hold the
+bail as it swings over."""
+BAIL_GRIP_RADIUS_M = (0.01, 0.015)
+"""Range of the radius of a bail's grip sleeve (the wire is thinner)."""
+
+
 def bucket(rng: np.random.Generator, seed: int) -> ObjectModel:
     model = ObjectModel.create("Bucket", seed, "bucket_body", FREE)
     style = pick_style(rng, "plastic", "metal")
@@ -515,15 +522,21 @@ def bucket(rng: np.random.Generator, seed: int) -> ObjectModel:
     model.add(model.body, "body", mesh.shell_of_revolution((0, 0, 0), [(rb, 0), (rt, H)], [(rb - t, t), (rt - t, H)], 20),
               "plastic", style.body)
     model.add(model.body, "bottom", [mesh.cylinder((0, 0, 0), (0, 0, t), rb, segments=24)], "plastic", style.body)
-    if rng.random() < 0.6:
-        model.add(model.body, "rim", mesh.torus((0, 0, H - 0.004), EZ, rt + 0.002, rng.uniform(0.004, 0.007), 24),
-                  "plastic", style.body)
+    rim = rng.random() < 0.6
+    if rim:
+        rim_tube = rng.uniform(0.004, 0.007)
+        model.add(model.body, "rim", mesh.torus((0, 0, H - 0.004), EZ, rt + 0.002, rim_tube, 24), "plastic", style.body)
     zp = H - rng.uniform(0.015, 0.05)
-    rp = rt * (1 - (H - zp) / H * (1 - rb / rt)) + 0.012   # just outside the (tapered) wall at the pivot
-    model.add(model.body, "lug", [mesh.cylinder((0, sy * (rp - 0.014), zp), (0, sy * (rp + 0.004), zp), 0.012, bevel=0.002)
-                                  for sy in (-1, 1)], "plastic", style.body)
+    r_wall = rt * (1 - (H - zp) / H * (1 - rb / rt))  # the (tapered) wall's radius at the pivot
     shape = _pick(rng, ("semicircle", "tall_arc", "square_bail"))
     wire = rng.uniform(0.0035, 0.006)
+    # The body's point farthest from the hinge axis: the rim's outer edge (or the wall's top).
+    body_reach = np.hypot(rt + 0.002, H - 0.004 - zp) + rim_tube if rim else np.hypot(rt, H - zp)
+    # A real bail swings clear over the rim, with room for fingers around it. Self-collision is off,
+    # so a bail drawn through the rim would pass it while the fingers holding it jam on the rim.
+    rp = max(r_wall + 0.012, body_reach + BAIL_GRIP_RADIUS_M[1] + BAIL_FINGER_ROOM_M)
+    model.add(model.body, "lug", [mesh.cylinder((0, sy * (r_wall - 0.002), zp), (0, sy * (rp + 0.004), zp), 0.012, bevel=0.002)
+                                  for sy in (-1, 1)], "plastic", style.body)
     height = rp * (1.0 if shape == "semicircle" else rng.uniform(1.1, 1.35))
     if shape == "square_bail":
         c = rng.uniform(0.25, 0.45) * rp
@@ -537,13 +550,12 @@ def bucket(rng: np.random.Generator, seed: int) -> ObjectModel:
     if grip:
         gl = rng.uniform(0.07, 0.11)
         top = zp + height
-        upright.append(mesh.cylinder((0, -gl / 2, top), (0, gl / 2, top), rng.uniform(0.01, 0.015), bevel=0.003))
+        upright.append(mesh.cylinder((0, -gl / 2, top), (0, gl / 2, top), rng.uniform(*BAIL_GRIP_RADIUS_M), bevel=0.003))
     link = model.add_link("handle", HINGE)
     rest = np.radians(rng.uniform(95, 115))  # handle at rest lies on the front side (-x)
     pivot = np.array([0.0, 0.0, zp])
     pieces = mesh.rotate_pieces(upright, pivot, EY, -rest)
-    # The wire stands `clearance` off the wall at the pivots, more further up where the wall tapers in.
-    clearance = 0.012 + wire
+    clearance = rp - r_wall + wire  # the wire stands this far off the wall at the pivots
     model.add_handle(link, pieces, HandleInfo(shape, 2 * (0.015 if grip else wire), clearance), "metal", METAL)
     upper = min(rest + np.radians(rng.uniform(0, 60)), np.pi)
     model.add_joint(link, model.body, "revolute", pivot, EY, 0.0, upper)

@@ -23,7 +23,7 @@ from ...tasks import CATEGORIES
 from .categories import GENERATORS
 from .urdf import write_object
 
-GENERATOR_VERSION = 3
+GENERATOR_VERSION = 4
 SPLITS = ("train", "test")
 TRAIN_SEED0 = 0
 TEST_SEED0 = 100_000

@@ -1,5 +1,7 @@
 """AOTNet's perception pipeline: segmentation of the moving part, bad input, the Perception record."""
 
+import math
+
 import pytest
 import torch
 
@@ -139,3 +141,27 @@ def test_a_repeated_perception_is_answered_from_the_memo_and_equals_a_fresh_one(
     assert torch.equal(fresh.kinematic.axis, first.kinematic.axis) and torch.equal(fresh.moving_mask, first.moving_mask)
     shifted = perceive(initial, final + 1e-3, models)  # other input, or other settings: computed anew
     assert shifted is not first and perceive(initial, final, models, fit_steps=5) is not first
+
+
+def test_a_door_that_hides_its_own_initial_placement_is_found_turning_not_sliding():
+    """A double door's leaf (`proc_Door_100002` joint_1, episode seed 4 of the table) swung 1.73 rad
+    towards the camera covers where it was: segmentation keeps 175 of its 920 initial points, so the
+    joint fit runs backwards, where the turn and the slide hide the part equally well in the initial
+    view. The forward fit on the kept strip turns it at 0.13 of the slide's cost
+    (`joint_fit.FORWARD_EVIDENCE`); until session 29 it came out a slide, 82 degrees off."""
+    import gymnasium as gym
+
+    import aot_envs  # noqa: F401  (registers the AOT/ ids)
+    from agents.aotnet.perceive import load_default_model
+
+    env = gym.make("AOT/OpenDoor-v0", obs_mode="raw")
+    try:
+        obs, _ = env.reset(seed=4, options={"object_id": "proc_Door_100002", "joint": "joint_1", "reconfigure": True})
+    finally:
+        env.close()
+    cloud = lambda key: torch.as_tensor(obs[key], dtype=torch.float32)
+    p = perceive(cloud("cloud_initial"), cloud("cloud_final"), load_default_model(), eye=cloud("camera_eye"))
+    k = p.kinematic
+    assert k.template == "revolute", p.fit_cost_m
+    assert abs(float(k.axis[2])) > math.cos(math.radians(15))  # the hinge is vertical
+    assert k.range_estimate == pytest.approx(1.73, abs=0.25)

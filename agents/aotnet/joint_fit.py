@@ -20,7 +20,10 @@ trimmed directed Chamfer distance (`trimmed_chamfer`):
   fifth of them touch the surface it saw (a drawer's front is flush with the cabinet's). A revolute
   joint that wins the backward Chamfer must then also hide the part in that view better than the
   slide, both fitted to the view (`VIEW_EVIDENCE`): drawers beat the Chamfer margin by turning 90
-  degrees into the cabinet, but turned into it they hide no better than they slide.
+  degrees into the cabinet, but turned into it they hide no better than they slide. A slide chosen
+  so still gives way to a turn that the forward fit of the few initial points segmentation kept
+  makes decisive (`FORWARD_EVIDENCE`): a door swung towards the camera covers where it was, and
+  turned back it hides no better than slid back, but its still-seen strip only turns onto it.
 - In the forward fit with the camera position, the templates are compared by the Chamfer cost plus
   how far the part's final points, moved back by the joint, stand where the initial view saw empty
   space (`JointFit.view_cost`): a slide can carry a bucket handle's visible arc onto its final
@@ -514,17 +517,20 @@ def hidden_rotation_cost(hidden: HiddenView, fit: "JointFit", steps: int = HIDDE
 
 def fit_template(kind: str, part0: Tensor, part1: Tensor, cloud0: Tensor,
                  guess: tuple[Tensor, Tensor | None, float] | None = None, steps: int = FIT_STEPS,
-                 points: int = FIT_POINTS) -> JointFit:
+                 points: int = FIT_POINTS, backward: bool | None = None) -> JointFit:
     """The joint of one template (`revolute` or `prismatic`) that moves the part from its initial to
     its final placement, world frame.
 
     part0 (N, 3), part1 (K, 3): the segmented part in the initial and final clouds (part1 must not be
     empty); cloud0 (·, 3): the whole initial cloud. guess: an optional start (world axis (3,), pivot
-    (3,) or None, amount), e.g. the network's estimate. `points` of each cloud are used.
+    (3,) or None, amount), e.g. the network's estimate. `points` of each cloud are used. `backward`:
+    fit from the final points back to cloud0; by default when part0 is short of MIN_INITIAL_POINTS
+    or MIN_INITIAL_FRACTION of part1.
     """
     if len(part1) == 0:
         raise ValueError("fitting a joint needs the part's final points (part1 is empty)")
-    backward = len(part0) < max(MIN_INITIAL_POINTS, MIN_INITIAL_FRACTION * len(part1))
+    if backward is None:
+        backward = len(part0) < max(MIN_INITIAL_POINTS, MIN_INITIAL_FRACTION * len(part1))
     source, target, trim = (part1, cloud0, HIDDEN_TRIM) if backward else (part0, part1, TRIM)
     centre = source.mean(0)
     scale = rms_radius(source[None], centre[None])[0].clamp_min(1e-3)
@@ -566,7 +572,8 @@ def fit_joint(part0: Tensor, part1: Tensor, cloud0: Tensor,
     the initial view's empty space); a backward prismatic joint is re-fitted to the view
     (`fit_hidden_translation`; its Chamfer cost is kept), and a backward revolute winner must also
     hide the part in that view better than the slide, by `VIEW_EVIDENCE` (`hidden_rotation_cost`),
-    or the slide wins."""
+    or the slide wins, unless the forward fit of part0's points makes a turn decisive
+    (`FORWARD_EVIDENCE`)."""
     fits = {kind: fit_template(kind, part0, part1, cloud0, (guesses or {}).get(kind), steps)
             for kind in ("revolute", "prismatic")}
     hidden = HiddenView.build(part1, cloud0, eye) if eye is not None else None
@@ -592,7 +599,36 @@ def fit_joint(part0: Tensor, part1: Tensor, cloud0: Tensor,
         turn_hides_better = best is revolute and (
             slide_cost - hidden_rotation_cost(hidden, revolute) > VIEW_EVIDENCE * hidden.tolerance_m)
         best = revolute if turn_hides_better else fits["prismatic"]
+        if best.kind == "prismatic" and len(part0) >= MIN_INITIAL_POINTS:
+            turn = _decisive_forward_turn(part0, part1, cloud0, guesses, steps, hidden)
+            if turn is not None:
+                best = fits["revolute"] = turn
     return best, fits
+
+
+FORWARD_EVIDENCE = 0.25
+"""A backward fit's slide gives way to a revolute joint when the forward fit on the few initial part
+points segmentation kept explains them at under this fraction of the slide's forward cost (Chamfer
+plus view cost, `_decisive_forward_turn`). Set on the procedural train split's 16 backward fits: the
+forward ratio of its drawers, lids and switches was 0.49 and up, of its one window 0.12 (with 19
+points, under MIN_INITIAL_POINTS). On the three test dumps' 55 backward fits (docs/aotnet.md) the
+slides' lowest was 0.41 (0.34 with 11 points), and a double door's leaf swung towards the camera,
+which the backward fits took for a slide, 0.13."""
+
+
+def _decisive_forward_turn(part0: Tensor, part1: Tensor, cloud0: Tensor, guesses: dict | None, steps: int,
+                           hidden: HiddenView) -> JointFit | None:
+    """The forward revolute fit of the part's initial points part0 (N, 3) onto its final ones part1
+    (K, 3), when it beats the forward slide by `FORWARD_EVIDENCE` (both with their `view_cost`), else
+    None. For a part that hid most of its own initial placement: a door swung towards the camera
+    covers where it was, but the strip of it still seen turns onto the final door far better than it
+    slides, where the backward fits (final points moved back onto the whole initial cloud, half of
+    them ignored) tie."""
+    forward = {kind: fit_template(kind, part0, part1, cloud0, (guesses or {}).get(kind), steps, backward=False)
+               for kind in ("revolute", "prismatic")}
+    revolute, slide = (replace(forward[k], view_cost=hidden.moved_back_violation_m(forward[k])) for k in ("revolute", "prismatic"))
+    # (The margin is stronger than BACKWARD_REVOLUTE_MARGIN, so it also covers a further turn.)
+    return revolute if revolute.decision_cost < FORWARD_EVIDENCE * slide.decision_cost else None
 
 
 LANDING_RANGE = (0.3, 1.3)

@@ -561,6 +561,11 @@ def fit_template(kind: str, part0: Tensor, part1: Tensor, cloud0: Tensor,
     return replace(world_fit(i), unturned=world_fit(unturned))
 
 
+def _viewed(fit: JointFit | None, hidden: HiddenView) -> JointFit | None:
+    """A forward fit (and its `unturned` one) with its `view_cost` against the initial view."""
+    return fit and replace(fit, view_cost=hidden.moved_back_violation_m(fit), unturned=_viewed(fit.unturned, hidden))
+
+
 def fit_joint(part0: Tensor, part1: Tensor, cloud0: Tensor,
               guesses: dict[str, tuple[Tensor, Tensor | None, float]] | None = None, steps: int = FIT_STEPS,
               eye: Tensor | None = None) -> tuple[JointFit, dict[str, JointFit]]:
@@ -578,9 +583,7 @@ def fit_joint(part0: Tensor, part1: Tensor, cloud0: Tensor,
             for kind in ("revolute", "prismatic")}
     hidden = HiddenView.build(part1, cloud0, eye) if eye is not None else None
     if hidden is not None and not fits["prismatic"].backward:
-        def viewed(f: JointFit | None) -> JointFit | None:
-            return f and replace(f, view_cost=hidden.moved_back_violation_m(f), unturned=viewed(f.unturned))
-        fits = {kind: viewed(f) for kind, f in fits.items()}
+        fits = {kind: _viewed(f, hidden) for kind, f in fits.items()}
     prismatic = fits["prismatic"]
 
     def beats_slide(r: JointFit) -> bool:
@@ -624,9 +627,8 @@ def _decisive_forward_turn(part0: Tensor, part1: Tensor, cloud0: Tensor, guesses
     covers where it was, but the strip of it still seen turns onto the final door far better than it
     slides, where the backward fits (final points moved back onto the whole initial cloud, half of
     them ignored) tie."""
-    forward = {kind: fit_template(kind, part0, part1, cloud0, (guesses or {}).get(kind), steps, backward=False)
-               for kind in ("revolute", "prismatic")}
-    revolute, slide = (replace(forward[k], view_cost=hidden.moved_back_violation_m(forward[k])) for k in ("revolute", "prismatic"))
+    revolute, slide = (_viewed(fit_template(kind, part0, part1, cloud0, (guesses or {}).get(kind), steps, backward=False),
+                               hidden) for kind in ("revolute", "prismatic"))
     # (The margin is stronger than BACKWARD_REVOLUTE_MARGIN, so it also covers a further turn.)
     return revolute if revolute.decision_cost < FORWARD_EVIDENCE * slide.decision_cost else None
 

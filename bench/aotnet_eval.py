@@ -25,6 +25,7 @@ from typing import Literal
 import numpy as np
 import torch
 import tyro
+from tqdm import tqdm
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -273,7 +274,9 @@ def env_section(cfg: EvalConfig) -> dict:
 
         dataset_dir = DEV_DATASET_DIR
     per_task, rows = {}, []
-    for task in [t for t in TASKS if not cfg.tasks or t.name in cfg.tasks]:
+    tasks = [t for t in TASKS if not cfg.tasks or t.name in cfg.tasks]
+    progress = tqdm(total=len(tasks) * cfg.env_episodes, desc=f"env section ({cfg.asset_source})")
+    for task in tasks:
         try:
             env = gym.make(task.env_id, obs_mode="raw_jp", asset_source=cfg.asset_source, split=cfg.split,
                            dataset_dir=None if dataset_dir is None else str(dataset_dir))
@@ -287,10 +290,12 @@ def env_section(cfg: EvalConfig) -> dict:
                 task_rows.append(_episode(_sim_env(env), models, cfg, obs, info))
             except Exception as e:
                 task_rows.append({"error": f"{type(e).__name__}: {e}", "trace": traceback.format_exc(limit=3)})
+            progress.update()
         env.close()
         per_task[task.name] = _summarize([r for r in task_rows if "error" not in r])
         per_task[task.name]["errors"] = [r["error"] for r in task_rows if "error" in r]
         rows += [r for r in task_rows if "error" not in r]
+    progress.close()
     overall = _summarize(rows)
     return {"notes": _training_note(cfg.weights), "asset_source": cfg.asset_source, "dataset_dir": None if dataset_dir is None else str(dataset_dir),
             "split": cfg.split, "episodes_per_task": cfg.env_episodes, "overall": overall,

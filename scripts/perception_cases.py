@@ -6,13 +6,16 @@ A developer's tool for changing perception: dump the goal clouds of an evaluatio
     python scripts/perception_cases.py dump --eval results/eval_dev.json --out runs/dev_clouds.pt
     python scripts/perception_cases.py report --clouds runs/dev_clouds.pt [--only OpenDoor] > runs/dev.txt
     python scripts/perception_cases.py report --clouds runs/dev_clouds.pt --json-out runs/dev.jsonl
+    python scripts/perception_cases.py view --clouds runs/dev_clouds.pt --key ToggleSwitch:102872 --out runs/switch.png
 
 `dump` takes the `aotnet` episodes of an `evaluate.py` JSON (task, object, joint, seed; its config
 gives the asset source) and saves each reset's clouds, camera position, joint and part mask.
 `report` prints one line per instance: the joint type right or not, the axis (or direction) error,
 the pivot error, the estimated motion against the joint's range, the part's true and found initial
 points and their IoU; then the totals. `--json-out` also writes those rows as JSON lines, to compare
-two versions of perception instance by instance.
+two versions of perception instance by instance. `view` draws one instance seen along its true joint
+axis: both clouds near the part, the points segmentation found changed and those it kept as the
+part, and the part's initial points carried by the true and by the perceived joint.
 """
 
 from __future__ import annotations
@@ -46,6 +49,18 @@ class Report:
     """Only instances whose key (task:object:joint:seed) contains this."""
     json_out: Path | None = None
     """Also write one JSON object per instance here (the printed numbers, unrounded)."""
+
+
+@dataclass
+class View:
+    clouds: Path
+    """A dump written by `dump`."""
+    key: str
+    """The first instance whose key (task:object:joint:seed) contains this."""
+    out: Path
+    """The figure (PNG)."""
+    radius: float = 0.1
+    """Draw the points within this many metres of the true joint's pivot (revolute) or of the part."""
 
 
 def dump(cfg: Dump) -> None:
@@ -117,6 +132,71 @@ def report(cfg: Report) -> None:
         cfg.json_out.write_text("".join(line + "\n" for line in lines))
 
 
+def view(cfg: View) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from agents.aotnet.joint_fit import JointFit
+    from agents.aotnet.perceive import load_default_model, perceive
+    from agents.aotnet.segment import segment_moving
+
+    rows = [r for r in torch.load(cfg.clouds) if cfg.key in r["key"]]
+    if not rows:
+        raise SystemExit(f"no instance of {cfg.clouds} has a key containing {cfg.key!r}")
+    r = rows[0]
+    initial, final, eye, spec = r["initial"], r["final"], r["eye"], r["spec"]
+    p = perceive(initial, final, load_default_model(), eye=eye, memo=False)
+    seg = segment_moving(initial, final, eye)
+    revolute = bool(spec["joint_type"][0] > 0.5)
+    axis = spec["joint_axis"].float() / spec["joint_axis"].float().norm()
+    centre = spec["joint_pivot"].float() if revolute else initial[r["mask"]].mean(0)
+    # Screen axes perpendicular to the true axis: (side, up) in the figure.
+    helper = torch.tensor([0.0, 0.0, 1.0]) if abs(float(axis[2])) < 0.9 else torch.tensor([1.0, 0.0, 0.0])
+    side = torch.linalg.cross(axis, helper)
+    side = side / side.norm()
+    up = torch.linalg.cross(axis, side)
+
+    def carried(kind: str, direction: torch.Tensor, pivot: torch.Tensor, amount: float) -> torch.Tensor:
+        """The part's initial points (P, 3) moved by a joint."""
+        return JointFit(kind, direction.float(), pivot.float(), amount, cost=0.0, backward=False).move(part0)
+
+    part0 = initial[p.moving_mask]
+    k = p.kinematic
+    true_amount = float(spec["joint_limits"][1] - spec["joint_limits"][0])  # the final cloud is at 100%
+    moved = {"true joint": carried("revolute" if revolute else "prismatic", axis, centre, true_amount),
+             f"perceived ({k.template})": carried(k.template, k.axis, k.pivot if k.pivot is not None else centre,
+                                                  k.range_estimate)}
+    fig, panels = plt.subplots(1, 2, figsize=(12, 6), sharex=True, sharey=True)
+    for ax, name, cloud, changed, kept in ((panels[0], "initial", initial, seg.changed_initial, seg.initial_mask),
+                                           (panels[1], "final", final, seg.changed_final, seg.final_mask)):
+        near = (cloud - centre).norm(dim=1) < cfg.radius
+        xy = torch.stack([(cloud - centre) @ side, (cloud - centre) @ up], 1)
+        ax.scatter(*xy[near].T, s=2, c="0.8", label="cloud")
+        ax.scatter(*xy[near & changed].T, s=5, c="orange", label="changed (no close neighbour in the other)")
+        ax.scatter(*xy[near & kept].T, s=6, c="red", label="segmented as the part")
+        if name == "final":
+            for (label, pts), colour in zip(moved.items(), ("green", "blue")):
+                ax.scatter((pts - centre) @ side, (pts - centre) @ up, s=4, c=colour, marker="x",
+                           label=f"part's initial points, {label}")
+        to_eye = torch.stack([(eye.float() - centre) @ side, (eye.float() - centre) @ up])
+        tip = 0.5 * cfg.radius * to_eye / to_eye.norm().clamp_min(1e-9)  # the camera's direction in this view
+        ax.quiver(0, 0, float(tip[0]), float(tip[1]), angles="xy", scale_units="xy", scale=1, color="purple", width=0.006)
+        ax.set_title(f"{name} (purple arrow: towards the camera)")
+        ax.set_aspect("equal")
+        ax.set_xlabel("m")
+        ax.legend(fontsize=7, loc="lower left")
+    costs = ", ".join(f"{t} {100 * c:.2f} cm" for t, c in p.fit_cost_m.items())
+    fig.suptitle(f"{r['key']}: true {'revolute' if revolute else 'prismatic'}, perceived {k.template}; fit costs {costs}\n"
+                 "seen along the true joint axis" + (", centred on its pivot" if revolute else ""), fontsize=9)
+    fig.tight_layout()
+    cfg.out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(cfg.out, dpi=90)
+    print(f"wrote {cfg.out}")
+
+
 if __name__ == "__main__":
-    cfg = tyro.cli(Annotated[Dump, tyro.conf.subcommand("dump")] | Annotated[Report, tyro.conf.subcommand("report")])
-    dump(cfg) if isinstance(cfg, Dump) else report(cfg)
+    cfg = tyro.cli(Annotated[Dump, tyro.conf.subcommand("dump")] | Annotated[Report, tyro.conf.subcommand("report")]
+                   | Annotated[View, tyro.conf.subcommand("view")])
+    {Dump: dump, Report: report, View: view}[type(cfg)](cfg)

@@ -384,10 +384,26 @@ def test_the_final_part_slid_back_onto_where_it_was_floats_in_the_initial_views_
     centre0 = truth.move(flap1, -truth.amount).mean(0)
     shift = flap1.mean(0) - centre0
     slide = JointFit("prismatic", shift / shift.norm(), None, float(shift.norm()), 0.0, False)
-    turn_cost, slide_cost = hidden.moved_back_violation_m(truth), hidden.moved_back_violation_m(slide)
+    turn_cost = hidden.moved_violation_m(truth, -truth.amount)
+    slide_cost = hidden.moved_violation_m(slide, -slide.amount)
     # The flap's top stands 13 cm proud of the wall; the cost counts what lies beyond the view's depth
     # tolerance (its point spacing, 3.5 cm here), averaged over all the flap's points.
     assert slide_cost > 0.005 and turn_cost < 0.05 * slide_cost
+
+
+def test_the_initial_part_slid_onto_the_turned_flap_floats_in_the_final_views_empty_space():
+    # The view cost ahead: the flap's initial points, turned by the true joint, land on the turned
+    # flap the final view saw; slid so that their centre is the turned flap's, their lower half
+    # stands between the camera and the tilted flap, where the final view saw empty space.
+    wall, flap1, eye, truth = _flap_turned_out()
+    flap0 = truth.move(flap1, -truth.amount)
+    in_flap = (wall[:, 1].abs() < 0.2) & (wall[:, 2] > 0.3) & (wall[:, 2] < 0.6)
+    final_view = torch.cat([wall[~in_flap], flap1])  # the wall with the flap's opening, and the flap
+    ahead = HiddenView.build(flap0, final_view, eye)
+    shift = flap1.mean(0) - flap0.mean(0)
+    slide = JointFit("prismatic", shift / shift.norm(), None, float(shift.norm()), 0.0, False)
+    turn_cost, slide_cost = ahead.moved_violation_m(truth, truth.amount), ahead.moved_violation_m(slide, slide.amount)
+    assert slide_cost > 0.005 and turn_cost < 0.05 * slide_cost, (turn_cost, slide_cost)
 
 
 def test_with_the_camera_the_forward_door_fit_adds_the_view_cost_that_the_slide_pays():
@@ -401,6 +417,11 @@ def test_with_the_camera_the_forward_door_fit_adds_the_view_cost_that_the_slide_
     # Turned back, the door's final points lie behind or on the closed door the camera saw (a few
     # points at its edge stray); slid back, they stand in the room in front of the cabinet.
     assert revolute.view_cost < 0.2 * revolute.cost < prismatic.view_cost / 10
+    # With the final cloud, the view ahead adds the door's initial points moved forward: turned they
+    # land on the swung door (under a mm), slid they float in front of it (+4 cm).
+    _, ahead = fit_joint(c0[seg.initial_mask], c1[seg.final_mask], c0, eye=eye, cloud1=c1)
+    assert ahead["revolute"].view_cost - revolute.view_cost < 0.1 * revolute.cost
+    assert ahead["prismatic"].view_cost - prismatic.view_cost > 1.0 * revolute.cost
 
 
 def test_joint_fit_moves_are_invertible_and_reject_an_empty_final_part():

@@ -30,6 +30,11 @@ trimmed directed Chamfer distance (`trimmed_chamfer`):
   one, but then the rest of the final handle, moved back, floats where the initial view saw none.
   The Chamfer alone cannot see that: it only asks where the initial points go, and a turn of more
   than a right angle takes most of them out of the final view (their face turns away).
+  With the final cloud too, the cost also adds the same test the other way: the part's initial
+  points moved forward by the joint must not stand where the final view saw empty space. A slide
+  that carries a door's seen strip onto its swung-out face leaves the rest of the door floating in
+  front of it; the true turn lands every initial point on the final surface (measured on three
+  env-rendered true motions: 0 mm).
 
 Priors choose:
 - attachment (`ATTACH_WEIGHT`) and minimal motion (`ANGLE_WEIGHT`) rank the revolute starts: a part
@@ -114,7 +119,8 @@ class JointFit:
     """Whether the fit ran from the final placement back to the initial cloud."""
     view_cost: float = 0.0
     """A forward fit with the camera position: how far, on average, the part's final points moved
-    back by this joint stand where the initial view saw empty space, m (`HiddenView.moved_back_violation_m`)."""
+    back by this joint stand where the initial view saw empty space, plus (given the final cloud) its
+    initial points moved forward where the final view saw empty space, m (`HiddenView.moved_violation_m`)."""
     unturned: "JointFit | None" = None
     """For a revolute fit chosen among `_continue_turn`'s further turns: the best of the others (what
     `fit_joint` falls back on when the further turn does not beat the slide by its margin); else None."""
@@ -428,27 +434,29 @@ Errors 5 -> 2 of 44 (docs/aotnet.md)."""
 
 @dataclass
 class HiddenView:
-    """A part that hid its own initial placement, against the initial view: the part's final points,
-    centred on their mean, in units of their RMS radius and resampled, and the depth map of the
-    initial cloud in the same coordinates."""
+    """A part's points in one placement against the view of the other: normally the part's final
+    points against the initial view (a part that hid its own initial placement, and the forward
+    fit's view cost), or its initial points against the final view (the forward fit's view cost
+    ahead). The points centred on their mean, in units of their RMS radius and resampled, and the
+    view's depth map in the same coordinates."""
 
     centre: Tensor
     """(3,) world."""
     scale: float
     """m per unit."""
     source: Tensor
-    """(HIDDEN_FIT_POINTS, 3) the part's final points, normalized."""
+    """(HIDDEN_FIT_POINTS, 3) the part's points, normalized."""
     view: ViewDepth
 
     @classmethod
-    def build(cls, part1: Tensor, cloud0: Tensor, eye: Tensor) -> "HiddenView":
-        """From the part's final points part1 (K, 3), the whole initial cloud cloud0 (N, 3) and the
-        camera position eye (3,), world frame."""
-        part1, cloud0, eye = part1.float(), cloud0.float(), eye.float()
-        centre = part1.mean(0)
-        scale = float(rms_radius(part1[None], centre[None])[0].clamp_min(1e-3))
-        source = subsample(((part1 - centre) / scale)[None], HIDDEN_FIT_POINTS)[0]
-        view = ViewDepth.build(subsample(((cloud0 - centre) / scale)[None], HIDDEN_FIT_TARGET_POINTS)[0],
+    def build(cls, part: Tensor, cloud: Tensor, eye: Tensor) -> "HiddenView":
+        """From the part's points in one placement part (K, 3), the whole cloud of the other
+        placement cloud (N, 3) and the camera position eye (3,), world frame."""
+        part, cloud, eye = part.float(), cloud.float(), eye.float()
+        centre = part.mean(0)
+        scale = float(rms_radius(part[None], centre[None])[0].clamp_min(1e-3))
+        source = subsample(((part - centre) / scale)[None], HIDDEN_FIT_POINTS)[0]
+        view = ViewDepth.build(subsample(((cloud - centre) / scale)[None], HIDDEN_FIT_TARGET_POINTS)[0],
                                (eye - centre) / scale)
         return cls(centre, scale, source, view)
 
@@ -456,11 +464,11 @@ class HiddenView:
         """(H,) `ViewDepth.hidden_fit_cost` of H placements moved (H, P, 3) of `source`, normalized units."""
         return self.view.hidden_fit_cost(moved, HIDDEN_CONTACT)
 
-    def moved_back_violation_m(self, fit: "JointFit") -> float:
-        """The mean `ViewDepth.free_space_violation` of the part's final points moved back by `fit`
-        (world frame), m: a part stood nowhere the initial view saw empty space."""
-        back = fit.move(self.source * self.scale + self.centre, -fit.amount)
-        return float(self.view.free_space_violation((back - self.centre) / self.scale).mean()) * self.scale
+    def moved_violation_m(self, fit: "JointFit", amount: float) -> float:
+        """The mean `ViewDepth.free_space_violation` of the part's points moved by `amount` along `fit`
+        (world frame; negative moves back), m: a part stood nowhere either view saw empty space."""
+        moved = fit.move(self.source * self.scale + self.centre, amount)
+        return float(self.view.free_space_violation((moved - self.centre) / self.scale).mean()) * self.scale
 
     @property
     def tolerance_m(self) -> float:
@@ -561,20 +569,28 @@ def fit_template(kind: str, part0: Tensor, part1: Tensor, cloud0: Tensor,
     return replace(world_fit(i), unturned=world_fit(unturned))
 
 
-def _viewed(fit: JointFit | None, hidden: HiddenView) -> JointFit | None:
-    """A forward fit (and its `unturned` one) with its `view_cost` against the initial view."""
-    return fit and replace(fit, view_cost=hidden.moved_back_violation_m(fit), unturned=_viewed(fit.unturned, hidden))
+def _viewed(fit: JointFit | None, hidden: HiddenView, ahead: HiddenView | None = None) -> JointFit | None:
+    """A forward fit (and its `unturned` one) with its `view_cost`: the part's final points moved back
+    against the initial view (`hidden`), plus, given `ahead`, its initial points moved forward
+    against the final view."""
+    if fit is None:
+        return None
+    cost = hidden.moved_violation_m(fit, -fit.amount)
+    if ahead is not None:
+        cost += ahead.moved_violation_m(fit, fit.amount)
+    return replace(fit, view_cost=cost, unturned=_viewed(fit.unturned, hidden, ahead))
 
 
 def fit_joint(part0: Tensor, part1: Tensor, cloud0: Tensor,
               guesses: dict[str, tuple[Tensor, Tensor | None, float]] | None = None, steps: int = FIT_STEPS,
-              eye: Tensor | None = None) -> tuple[JointFit, dict[str, JointFit]]:
+              eye: Tensor | None = None, cloud1: Tensor | None = None) -> tuple[JointFit, dict[str, JointFit]]:
     """Both templates fitted (`fit_template`, guesses per template name) and the better one: (best,
     {kind: fit}). The lower cost wins; prismatic wins ties, and in the backward fit anything short of
     `BACKWARD_REVOLUTE_MARGIN` (module docstring; also a revolute fit that turned past the start
     angles, `_continue_turn`, else its `unturned` fit stands for revolute). With the camera position
     eye (3,), a forward fit's cost adds its `view_cost` (the final part moved back must not stand in
-    the initial view's empty space); a backward prismatic joint is re-fitted to the view
+    the initial view's empty space, nor, given the final cloud cloud1 (M, 3), the initial part moved
+    forward in the final view's); a backward prismatic joint is re-fitted to the view
     (`fit_hidden_translation`; its Chamfer cost is kept), and a backward revolute winner must also
     hide the part in that view better than the slide, by `VIEW_EVIDENCE` (`hidden_rotation_cost`),
     or the slide wins, unless the forward fit of part0's points makes a turn decisive
@@ -583,7 +599,8 @@ def fit_joint(part0: Tensor, part1: Tensor, cloud0: Tensor,
             for kind in ("revolute", "prismatic")}
     hidden = HiddenView.build(part1, cloud0, eye) if eye is not None else None
     if hidden is not None and not fits["prismatic"].backward:
-        fits = {kind: _viewed(f, hidden) for kind, f in fits.items()}
+        ahead = HiddenView.build(part0, cloud1, eye) if cloud1 is not None else None
+        fits = {kind: _viewed(f, hidden, ahead) for kind, f in fits.items()}
     prismatic = fits["prismatic"]
 
     def beats_slide(r: JointFit) -> bool:

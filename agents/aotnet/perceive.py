@@ -222,12 +222,13 @@ def _memo_key(initial, final, eye, model: AOTNetModels, refine_steps: int, fit_s
 
 
 def _fitted(net: KinematicAOT, part0: Tensor, part1: Tensor, initial: Tensor, spacing0: Tensor, steps: int,
-            eye: Tensor | None) -> tuple[KinematicAOT, dict, JointFit]:
+            eye: Tensor | None, final: Tensor) -> tuple[KinematicAOT, dict, JointFit]:
     """The joint fit started from the network's estimate: (kinematic AOT, cost per template, the fit).
     The amount of a backward or prismatic fit is then re-chosen by where the part's final points
-    land (`land_motion`; spacing0 (N,) m: the initial points' local spacing)."""
+    land (`land_motion`; spacing0 (N,) m: the initial points' local spacing; final (M, 3): the whole
+    final cloud, for the view cost ahead, `fit_joint`)."""
     guess = (net.axis, net.pivot, net.range_estimate)
-    best, fits = fit_joint(part0, part1, initial, {net.template: guess}, steps, eye=eye)
+    best, fits = fit_joint(part0, part1, initial, {net.template: guess}, steps, eye=eye, cloud1=final)
     if best.backward or best.kind == "prismatic":
         best = land_motion(best, part1, initial, spacing0)
     other = fits["prismatic" if best.kind == "revolute" else "revolute"]
@@ -276,7 +277,7 @@ def _perceive(initial: Tensor, final: Tensor, model: AOTNetModels | None, eye: T
     net_kin = _kinematics(model.kinematic, part0 if len(part0) else part1, part1)
     kin, costs = net_kin, {}
     if fit_steps > 0:
-        kin, costs, fit = _fitted(net_kin, part0, part1, initial, seg.spacing_initial, fit_steps, eye)
+        kin, costs, fit = _fitted(net_kin, part0, part1, initial, seg.spacing_initial, fit_steps, eye, final)
         mask0 = recover_initial_part(initial, final, mask0, mask1, seg.changed_initial, fit, seg.spacing_initial, seg.radius)
         part0 = initial[mask0]
     if kin.confidence < MIN_TYPE_CONFIDENCE:

@@ -9,7 +9,8 @@
 3. **Grounding** (`ground_grasp`, shared with AOTNet's policy): candidate pinches of the part's
    handle (the visuals PartNet-Mobility labels `handle`, when the part has any; else what protrudes
    along the opening direction, the front or the axis, down to a knob seen as one point that stands
-   `KNOB_MIN_PROUD_M` proud), of the whole part where it fits between the
+   `KNOB_MIN_PROUD_M` proud; for a prismatic part the opening direction is first snapped onto the
+   normal of the face the part shows along it, `_face_normal`), of the whole part where it fits between the
    fingers (switches, levers), hooks behind a labelled handle, pushes of a small revolute part's
    end, and its free edge. They are ranked as `ground_grasps` documents: those the gripper reaches
    without sweeping through the object or the ground (`gripper_collisions`, a box model of the
@@ -288,6 +289,37 @@ so a protrusion is measured from the face (a door's opening direction leans off 
 hinge is behind the panel)."""
 THIN_RATIO = 0.5
 """A part is a panel when its thinnest principal extent is under this fraction of the next one."""
+FACE_BAND_M = 0.02
+"""`_face_normal` fits its plane to the part's points within this of its outer surface along a direction."""
+FACE_QUANTILE = 0.9
+"""The outer surface along a direction is at this quantile of the points' heights, not their maximum,
+which a handle standing out of the face holds."""
+FACE_ITERATIONS = 4
+FACE_SETTLED_COS = float(np.cos(np.deg2rad(1.0)))
+"""A face normal has settled when a refit along it turns it by less than this (1 degree)."""
+
+
+def _face_normal(points: np.ndarray, direction: np.ndarray) -> np.ndarray | None:
+    """The unit normal (3,) of the face a part's points (M, 3) show along `direction` (3,): a plane
+    fitted to those within `FACE_BAND_M` of their `FACE_QUANTILE` height along it, refitted along its
+    own normal until it settles (`FACE_SETTLED_COS`). None where fewer than 3 points lie in the band,
+    the normal turns more than acos(`FACE_SNAP_COS`) from `direction`, or it does not settle in
+    `FACE_ITERATIONS` fits (no one face there: a corner, a curved part)."""
+    d = direction
+    for _ in range(FACE_ITERATIONS):
+        h = points @ d
+        band = points[np.abs(h - np.quantile(h, FACE_QUANTILE)) < FACE_BAND_M]
+        if len(band) < 3:
+            return None
+        normal = np.linalg.svd(band - band.mean(0), full_matrices=False)[2][2]
+        normal = normal if normal @ d >= 0 else -normal
+        if normal @ direction < FACE_SNAP_COS:
+            return None
+        settled = normal @ d > FACE_SETTLED_COS
+        d = normal
+        if settled:
+            return d
+    return None
 
 
 def _outward_directions(points: np.ndarray, kin: KinematicModel, force: np.ndarray,
@@ -306,6 +338,11 @@ def _outward_directions(points: np.ndarray, kin: KinematicModel, force: np.ndarr
     normal = rot[:, 0]
     if ext[0] < THIN_RATIO * ext[1]:
         directions = [np.sign(d @ normal) * normal if abs(d @ normal) > FACE_SNAP_COS else d for d in directions]
+    elif kin.joint_type == "prismatic":
+        # A drawer is no panel (its inside shows), but a handle still stands out of its front: measured
+        # along an opening direction 10 degrees off, a corner of a wide front stands out further.
+        faces = [_face_normal(points, d) for d in directions]
+        directions = [d if n is None else n for d, n in zip(directions, faces)]
     return directions
 
 
@@ -395,7 +432,13 @@ def _pinches(region: np.ndarray, outward: np.ndarray, kin: KinematicModel,
     top = region[h >= h.max() - band]
     if len(top) == 1:
         proud = _proud(under, top[0], outward)
-        return _knob_pinches(top[0], proud, outward, kin) if proud >= KNOB_MIN_PROUD_M else []
+        if proud >= KNOB_MIN_PROUD_M:
+            return _knob_pinches(top[0], proud, outward, kin)
+        # Not a knob: the front of a grip seen at a slant (a drawer's bar from above shows a line of
+        # points receding from the camera), whose next points lie deeper than the band.
+        if band == PROTRUSION_DEPTH_M and (h >= h.max() - 2 * band).sum() > 1:
+            return _pinches(region, outward, kin, support, 2 * band)
+        return []
     if len(top) < MIN_GRIP_POINTS:
         return []
     if _in_plane_axes(top, outward)[2].min() >= MAX_PINCH_WIDTH_M:
@@ -406,7 +449,7 @@ def _pinches(region: np.ndarray, outward: np.ndarray, kin: KinematicModel,
             return [p for piece in pieces for p in _pinches(piece, outward, kin, under, band)]
         # One piece (a bar beside a face that stands nearly as proud, on a washing-machine door):
         # what stands out most is in a shallower band.
-        if band / 2 >= PROTRUSION_MIN_DEPTH_M:
+        if PROTRUSION_MIN_DEPTH_M <= band / 2 < PROTRUSION_DEPTH_M:  # (not back from a widened band)
             return _pinches(top, outward, kin, under, band / 2)
         return []
     long_axis, short_axis, _ = _in_plane_axes(top, outward)

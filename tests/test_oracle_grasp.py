@@ -639,3 +639,42 @@ def test_a_pinch_through_the_parts_own_sparse_face_is_backed_off_on_its_resample
     [bar_pinch] = [g for g in grasps if np.allclose(g.grasp[1:3, 3], through.grasp[1:3, 3], atol=1e-3) and g.grasp[:3, 2] @ through.grasp[:3, 2] > 0.99]
     assert gripper_collisions(bar_pinch.grasp, dense, sweep) <= COLLISION_TOLERANCE
     assert (bar_pinch.grasp[:3, 3] - through.grasp[:3, 3]) @ through.grasp[:3, 2] < -0.005  # backed off
+
+
+def _drawer_seen_from_above(seed: int = 0):
+    """A drawer facing -x as the env's camera sees it from above at 2048 points: its 0.6 x 0.25 m
+    front (x = 0) every 2 cm, its inside (the bottom and the back, x > 0) showing over the front's top
+    edge, and a 5 cm bar handle 6 cm proud of the front seen at a slant, as a line of points receding
+    from its front-most one (at depths 0, 1.9, 2.9 and 3.5 cm): (points (M, 3), the handle (4, 3),
+    the drawer's kinematics)."""
+    rng = np.random.default_rng(seed)
+    y, z = np.meshgrid(np.arange(-0.3, 0.3, 0.02), np.arange(0.7, 0.95, 0.02), indexing="ij")
+    front = np.stack([np.zeros(y.size), y.ravel(), z.ravel()], 1)
+    inside = np.concatenate([np.stack([rng.uniform(0.02, 0.4, 60), rng.uniform(-0.28, 0.28, 60), np.full(60, 0.72)], 1),
+                             np.stack([np.full(40, 0.4), rng.uniform(-0.28, 0.28, 40), rng.uniform(0.72, 0.93, 40)], 1)])
+    handle = np.array([[-0.06, -0.008, 0.895], [-0.041, -0.02, 0.894], [-0.031, -0.017, 0.903], [-0.025, 0.013, 0.904]])
+    points = np.concatenate([front + rng.normal(0, 0.002, front.shape), inside, handle])
+    kin = KinematicModel("prismatic", np.array([-1.0, 0.0, 0.0]), np.zeros(3), 0.35)
+    return points, handle, kin
+
+
+def test_a_drawers_face_normal_is_found_from_an_opening_direction_10_degrees_off():
+    from agents.oracle import FACE_SNAP_COS, _face_normal
+    points, _, _ = _drawer_seen_from_above()
+    tilted = rotation_about(np.array([0.0, 0.0, 1.0]), np.deg2rad(12)) @ np.array([-1.0, 0.0, 0.0])
+    normal = _face_normal(points, tilted)
+    assert normal is not None and np.degrees(np.arccos(normal @ [-1.0, 0.0, 0.0])) < 1.0
+    # Seen along a direction far off every face (60 degrees), there is no face to snap onto.
+    far = rotation_about(np.array([0.0, 0.0, 1.0]), np.deg2rad(60)) @ np.array([-1.0, 0.0, 0.0])
+    assert far @ [-1.0, 0.0, 0.0] < FACE_SNAP_COS and _face_normal(points, far) is None
+
+
+def test_a_drawer_bar_seen_at_a_slant_is_pinched_along_an_opening_direction_10_degrees_off():
+    # Along the tilted direction a corner of the wide front stands out further than the bar, and the
+    # bar's front-most point stands only 1.9 cm over its next: no knob, and no second point in the
+    # band. Measured from the front's face, with the band widened once, the bar is pinched.
+    points, handle, kin = _drawer_seen_from_above()
+    tilt = rotation_about(np.array([0.0, 0.0, 1.0]), np.deg2rad(12))
+    estimate = KinematicModel("prismatic", tilt @ kin.axis, np.zeros(3), kin.travel)
+    g = ground_grasp(points, estimate, front=np.array([-1.0, 0.0, 0.0]))
+    assert np.linalg.norm(g.grasp[:3, 3] - handle[:2].mean(0)) < 0.03, g.grasp[:3, 3]

@@ -30,8 +30,8 @@ It never reads simulator state. Its stages:
    the `fallbacks`, if any, is tried instead, carried to where the part is (one failure can be
    chance, a nudge on the approach);
 6. `done` once the estimated travel reaches `goal_fraction` of the joint's travel while holding the
-   part (`hook_goal_fraction` for a part dragged with closed fingers, which slide along it): it holds
-   still.
+   part (`hook_goal_fraction` for a part dragged with closed fingers, which slide along it, and
+   `prismatic_goal_fraction` for a pinched slide, whose limit ends it): it holds still.
 
 `mode="press"` is for buttons with a few millimetres of travel: fingers closed, the TCP pushes
 through the grasp point along the force direction by `press_depth_factor` times the travel.
@@ -204,6 +204,10 @@ class ControllerConfig:
     """The same for a dragged part (`mode="hook"`): closed fingers slide along it as they drag, so the
     estimate runs well ahead of the part (a knob dragged by its face turned 0.65 of the estimate);
     the joint's limit stops a part that has one."""
+    prismatic_goal_fraction: float = 2.0
+    """The same for a pinched prismatic part: a travel perceived from two clouds can come out short (a
+    drawer that hides its own front: 0.17 m for 0.37), and a slide's limit stops the part where it
+    ends, so the pull goes on past a short estimate."""
     slip_steps: int = 4
     empty_grip_width: float = 0.004
     """Fingers closer than this (m) hold nothing."""
@@ -297,7 +301,12 @@ class InteractionController:
         return abs(travel)
 
     def _goal(self) -> float:
-        fraction = self.config.hook_goal_fraction if self.mode == "hook" else self.config.goal_fraction
+        if self.mode == "hook":
+            fraction = self.config.hook_goal_fraction
+        elif self.kinematics.joint_type == "prismatic":
+            fraction = self.config.prismatic_goal_fraction
+        else:
+            fraction = self.config.goal_fraction
         return fraction * self.kinematics.travel
 
     def _set_stage(self, stage: str):

@@ -512,6 +512,23 @@ def test_a_dragged_part_is_dragged_past_the_travel_a_pinch_would_stop_at():
     assert finished == {"grasp": 1.2, "hook": 2.1}
 
 
+def test_a_pinched_slide_is_pulled_past_a_short_travel_estimate_a_turn_would_stop_at():
+    """A slide's limit ends its opening, so a pinched prismatic part finishes only at
+    `prismatic_goal_fraction` of its (perceived) travel: 0.17 m perceived for a drawer that opens 0.37."""
+    kin = KinematicModel("prismatic", np.array([-1.0, 0.0, 0.0]), np.zeros(3), 0.17)
+    grasp = np.eye(4)
+    grasp[:3, 3] = (0.3, 0.0, 0.5)
+    c = InteractionController(grasp, kin)
+    c._set_stage("open")
+    c._held_at, c._held_rot = grasp[:3, 3].copy(), np.eye(3)
+    held = dict(gripper_opening=np.array([0.02]), finger_contact=np.array([1.0, 1.0]))
+    stages = []
+    for pulled in (0.2, 0.3, 0.35):  # past goal_fraction (1.1 x 0.17), short of and past 2 x 0.17
+        c.act(dict(held, tcp_pose=np.r_[grasp[:3, 3] + [-pulled, 0, 0], 1.0, 0, 0, 0]))
+        stages.append(c.stage)
+    assert c.config.goal_fraction * kin.travel < 0.2 and stages == ["open", "open", "done"]
+
+
 def test_a_button_is_pressed_but_a_slide_the_hand_cannot_press_from_below_is_pinched():
     # A 2 x 1 x 1.2 cm knob on a panel facing -x, 4 cm above the ground, with 1.2 cm of travel
     # (under PRESS_TRAVEL_M). Pushed into the panel (+x) it is a button, pressed from the front.

@@ -34,8 +34,8 @@ train-rl: setup
 # generation time (printed).
 SPEED_BENCHES = bench/aot_render.py bench/env_speed.py bench/rl_speed.py bench/procedural_generation.py
 # Accuracy and solvability measurements (under an hour in all): results/oracle_solvability.json,
-# results/aotnet_eval.json (its synthetic section), results/bench/{untouched_drift,rl_learning_sanity}.json.
-MEASUREMENTS = bench/oracle_solvability.py bench/aotnet_eval.py bench/untouched_drift.py bench/rl_learning_sanity.py
+# results/aotnet_eval.json (its synthetic section), results/bench/{untouched_drift,part_coverage,rl_learning_sanity}.json.
+MEASUREMENTS = bench/oracle_solvability.py bench/aotnet_eval.py bench/untouched_drift.py bench/part_coverage.py bench/rl_learning_sanity.py
 
 bench: setup
 	@for b in $(SPEED_BENCHES); do echo "== $$b"; $(PY) $$b || exit 1; done

@@ -25,7 +25,7 @@ from tqdm import tqdm
 
 from agents.provenance import run_record
 from aot_envs import make_any_part_env
-from aot_envs.assets.sources import DEV_DATASET_DIR as DEV
+from aot_envs.assets.sources import available_sources
 
 TARGET_POINTS = 200
 """Issue 4's minimum for the target part."""
@@ -99,10 +99,7 @@ def main(args: Args) -> None:
         return
     t0 = time.perf_counter()
     out = dict(config={**asdict(args), "out": str(args.out)})
-    for source in args.sources:
-        if source == "partnet" and not Path(args.dataset_dir or DEV).is_dir():
-            print(f"skipping partnet: {args.dataset_dir or DEV} not found")
-            continue
+    for source in available_sources(args.sources, args.dataset_dir):
         out[source] = run_source(source, args)
         s = out[source]
         print(f"{source}: the part's cloud points (smaller placement) median {s['cloud_points']['median']:.0f}, "

@@ -27,7 +27,7 @@ from tqdm import tqdm
 
 from agents.provenance import run_record
 from aot_envs import make_any_part_env
-from aot_envs.assets.sources import DEV_DATASET_DIR as DEV
+from aot_envs.assets.sources import available_sources
 
 STILL = np.array([0, 0, 0, 0, 0, 0, 1], np.float32)
 """No motion, gripper open."""
@@ -66,10 +66,7 @@ def run_source(source: str, args: Args) -> dict:
 def main(args: Args) -> None:
     t0 = time.perf_counter()
     out = dict(config={**asdict(args), "out": str(args.out)})
-    for source in args.sources:
-        if source == "partnet" and not Path(args.dataset_dir or DEV).is_dir():
-            print(f"skipping partnet: {args.dataset_dir or DEV} not found")
-            continue
+    for source in available_sources(args.sources, args.dataset_dir):
         out[source] = run_source(source, args)
         print(f"{source}: {out[source]['drifting']} of {out[source]['instances']} instances open more than "
               f"{args.threshold:.0%} in {args.steps} untouched steps; {out[source]['held']} have a static hold")

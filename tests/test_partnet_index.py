@@ -327,3 +327,12 @@ def test_unreadable_mesh_is_reported_not_raised(tmp_path):
     assert [i.object_id for i in index.instances] == ["good"]
     (problem,) = [p for p in index.problems if p.skipped]
     assert problem.object_id == "ragged" and "could not be read" in problem.reason
+
+
+def test_available_sources_drop_a_missing_partnet_folder_and_say_so(tmp_path, capsys):
+    from aot_envs.assets.sources import available_sources
+
+    assert available_sources(("procedural", "partnet"), tmp_path) == ["procedural", "partnet"]
+    missing = tmp_path / "absent"
+    assert available_sources(("procedural", "partnet"), missing) == ["procedural"]
+    assert "skipping partnet" in capsys.readouterr().out

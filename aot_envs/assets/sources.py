@@ -32,6 +32,15 @@ DEV_DATASET_DIR = Path(os.environ.get("AOT_DEV_DATA", Path(__file__).resolve().p
 `../shared/partnet_mobility_dev` beside this checkout (absent on a fresh machine: they skip)."""
 
 
+def available_sources(sources: tuple[str, ...], dataset_dir: str | Path | None = None) -> list[str]:
+    """`sources` (`procedural`, `partnet`) less `partnet` where its folder (`dataset_dir`, default
+    the dev objects) is missing, which it says (the measurement scripts' optional real set)."""
+    root = Path(dataset_dir or DEV_DATASET_DIR)
+    if "partnet" in sources and not root.is_dir():
+        print(f"skipping partnet: {root} not found")
+    return [s for s in sources if s != "partnet" or root.is_dir()]
+
+
 @lru_cache(maxsize=32)
 def _cached_index(root: Path, split: str, normalize_scale: bool, stamp: int) -> DatasetIndex:
     # `stamp` (the folder's mtime) re-indexes a folder whose objects were added, removed or

@@ -435,7 +435,8 @@ def _pinches(region: np.ndarray, outward: np.ndarray, kin: KinematicModel,
         if proud >= KNOB_MIN_PROUD_M:
             return _knob_pinches(top[0], proud, outward, kin)
         # Not a knob: the front of a grip seen at a slant (a drawer's bar from above shows a line of
-        # points receding from the camera), whose next points lie deeper than the band.
+        # points receding from the camera), whose next points lie deeper than the band. Widened only
+        # from the default band: a halved band widened again would halve again without end.
         if band == PROTRUSION_DEPTH_M and (h >= h.max() - 2 * band).sum() > 1:
             return _pinches(region, outward, kin, support, 2 * band)
         return []

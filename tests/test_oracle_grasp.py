@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 
 from agents.controller import MAX_SAG_LEAD_RAD, ControllerConfig, InteractionController, KinematicModel, rotation_about
-from agents.oracle import (COLLISION_TOLERANCE, DISTINCT_GRASP_M, TURNED_CLOSINGS, IndexedPoints, _grasp_pose,
+from agents.oracle import (COLLISION_TOLERANCE, DISTINCT_GRASP_M, FACE_SNAP_COS, TURNED_CLOSINGS, IndexedPoints,
+                           _face_normal, _grasp_pose,
                            _grip_continues_past_fingers, fingertip_collisions,
                            _hooks, _pieces, _turned_about_approach, gripper_collisions,
                            ground_grasp, ground_grasps, path_collisions, pivots_in_pinch)
@@ -676,7 +677,6 @@ def _drawer_seen_from_above(seed: int = 0):
 
 
 def test_a_drawers_face_normal_is_found_from_an_opening_direction_10_degrees_off():
-    from agents.oracle import FACE_SNAP_COS, _face_normal
     points, _, _ = _drawer_seen_from_above()
     tilted = rotation_about(np.array([0.0, 0.0, 1.0]), np.deg2rad(12)) @ np.array([-1.0, 0.0, 0.0])
     normal = _face_normal(points, tilted)

@@ -1,0 +1,46 @@
+"""`scripts/oracle_grasps.py` on one procedural slide switch whose knob the oracle's best grasp does
+not open (results/oracle_solvability.json) but its second does: the tool must show both."""
+
+import importlib.util
+import re
+import sys
+from pathlib import Path
+
+import pytest
+
+SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "oracle_grasps.py"
+KEY = "proc_Switch_100003:joint_1"  # the middle knob of a three-gang slide switch
+
+
+@pytest.fixture(scope="module")
+def script():
+    spec = importlib.util.spec_from_file_location("oracle_grasps", SCRIPT)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # its dataclasses look their module up while being built
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_rank_lists_the_grasps_best_first_with_their_collisions(script, capsys):
+    script.main(["rank", "--key", KEY])
+    out = capsys.readouterr().out
+    assert out.splitlines()[0].startswith(f"{KEY}: prismatic")
+    rows = [line for line in out.splitlines() if re.match(r"\s*\d+ ", line)]
+    assert len(rows) >= 2
+    # The best grasp comes in from above freely but jams as the knob slides; the second reaches
+    # below the floor in the model (the hand is wider than the knob is high above it).
+    assert re.search(r"\| in 0 path [1-9]", rows[0])
+    assert "| in ground" in rows[1]
+
+
+def test_try_runs_each_grasp_alone_and_the_second_opens_the_knob(script, capsys):
+    script.main(["try", "--key", KEY, "--top", "2"])
+    rows = capsys.readouterr().out.splitlines()[-2:]
+    assert "-> lost" in rows[0] and "-> OPENED" in rows[1]
+
+
+def test_bad_keys_and_grasp_indices_are_refused(script):
+    with pytest.raises(SystemExit, match="<object_id>:<joint>"):
+        script.main(["rank", "--key", "proc_Switch_100003"])
+    with pytest.raises(SystemExit, match="--grasp must be in"):
+        script.main(["trace", "--key", KEY, "--grasp", "99"])

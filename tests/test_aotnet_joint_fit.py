@@ -375,6 +375,36 @@ def test_a_slid_box_hides_as_well_slid_back_as_any_turn_can_beat_by_the_evidence
     assert slide_cost - hidden_rotation_cost(hidden, turn) <= VIEW_EVIDENCE * hidden.tolerance_m
 
 
+def _flap_on_the_wall(side: float, points: int):
+    """A square flap `side` m wide hinged at its bottom edge (z = 0.3, along y) on the wall of
+    `_wall_and_box` (2000 points, 2-3 cm apart), turned 40 degrees out; only its final placement
+    was segmented (a backward fit): (wall, the flap's final points, eye)."""
+    wall, _, eye = _wall_and_box()
+    a, b = torch.rand(2, points, 1, generator=torch.Generator().manual_seed(1))
+    flap0 = torch.tensor([0.0, -side / 2, 0.3]) + a * torch.tensor([0.0, side, 0.0]) + b * torch.tensor([0.0, 0.0, side])
+    truth = JointFit("revolute", torch.tensor([0.0, -1.0, 0.0]), torch.tensor([0.0, 0.0, 0.3]), math.radians(40), 0.0, True)
+    return wall, truth.move(flap0), eye
+
+
+def test_a_part_the_view_does_not_resolve_keeps_the_turn_its_chamfer_chose(monkeypatch):
+    # A 7 cm flap on a wall sampled 2-3 cm apart spans under one of the view's tolerances: turned or
+    # slid back it hides as well (`VIEW_EVIDENCE` finds nothing), so the backward Chamfer, which the
+    # turn wins by its margin, decides. A 30 cm flap is resolved and shows the evidence itself.
+    wall, tiny, eye = _flap_on_the_wall(0.07, 12)
+    hidden = HiddenView.build(tiny, wall, eye)
+    assert not hidden.resolves and hidden.scale < joint_fit.VIEW_RESOLVED_RADII * hidden.tolerance_m
+    best, fits = fit_joint(torch.zeros(0, 3), tiny, wall, eye=eye)
+    assert fits["prismatic"].backward
+    assert fits["revolute"].decision_cost < joint_fit.BACKWARD_REVOLUTE_MARGIN * fits["prismatic"].decision_cost
+    assert best.kind == "revolute"
+    monkeypatch.setattr(joint_fit, "VIEW_RESOLVED_RADII", 0.0)  # the view asked for evidence anyway:
+    assert fit_joint(torch.zeros(0, 3), tiny, wall, eye=eye)[0].kind == "prismatic"  # none, so the slide
+    monkeypatch.undo()
+    wall, large, eye = _flap_on_the_wall(0.3, 180)
+    assert HiddenView.build(large, wall, eye).resolves
+    assert fit_joint(torch.zeros(0, 3), large, wall, eye=eye)[0].kind == "revolute"
+
+
 def test_the_final_part_slid_back_onto_where_it_was_floats_in_the_initial_views_empty_space():
     # The forward fit's view cost (`JointFit.view_cost`): the flap, turned back by its true joint,
     # lies flush in the wall the initial view saw; slid back so that its centre is where the flap's

@@ -20,7 +20,9 @@ trimmed directed Chamfer distance (`trimmed_chamfer`):
   fifth of them touch the surface it saw (a drawer's front is flush with the cabinet's). A revolute
   joint that wins the backward Chamfer must then also hide the part in that view better than the
   slide, both fitted to the view (`VIEW_EVIDENCE`): drawers beat the Chamfer margin by turning 90
-  degrees into the cabinet, but turned into it they hide no better than they slide. A slide chosen
+  degrees into the cabinet, but turned into it they hide no better than they slide. That evidence
+  is asked only of a part the view resolves (`VIEW_RESOLVED_RADII`): a switch's toggle a few of the
+  view's spacings across hides as well turned as slid, whatever its motion. A slide chosen
   so still gives way to a turn that the forward fit of the few initial points segmentation kept
   makes decisive (`FORWARD_EVIDENCE`): a door swung towards the camera covers where it was, and
   turned back it hides no better than slid back, but its still-seen strip only turns onto it.
@@ -432,6 +434,16 @@ degrees of freedom buy a lower cost on any part. Set on 44 backward fits of thre
 Errors 5 -> 2 of 44 (docs/aotnet.md)."""
 
 
+VIEW_RESOLVED_RADII = 3.0
+"""A backward fit's view evidence (`VIEW_EVIDENCE`) is asked only of a part whose RMS radius spans at
+least this many of the view's depth tolerances (its point spacing, `HiddenView.resolves`). On a
+smaller part the view cannot tell a turn from a slide (both hide it within a tolerance), so the
+Chamfer margin decides. On the backward fits of five dumps (the table's 85, the seed-100 170, the
+train split's 85, the dev 30 and every ToggleSwitch instance; docs/aotnet.md, session 33) the small
+parts (switch toggles and slides, a dev microwave part) spanned 0.5-2.9 tolerances, their view
+margins within 0.5 tolerances of none but three; drawers, lids, doors and windows 4.0-10.2."""
+
+
 @dataclass
 class HiddenView:
     """A part's points in one placement against the view of the other: normally the part's final
@@ -474,6 +486,12 @@ class HiddenView:
     def tolerance_m(self) -> float:
         """The view's depth tolerance (its points' spacing), m."""
         return self.view.depth_tolerance * self.scale
+
+    @property
+    def resolves(self) -> bool:
+        """Whether the part spans enough of the view's spacings for its view evidence to count
+        (`VIEW_RESOLVED_RADII`)."""
+        return self.scale >= VIEW_RESOLVED_RADII * self.tolerance_m
 
 
 @torch.enable_grad()
@@ -593,7 +611,7 @@ def fit_joint(part0: Tensor, part1: Tensor, cloud0: Tensor,
     forward in the final view's); a backward prismatic joint is re-fitted to the view
     (`fit_hidden_translation`; its Chamfer cost is kept), and a backward revolute winner must also
     hide the part in that view better than the slide, by `VIEW_EVIDENCE` (`hidden_rotation_cost`),
-    or the slide wins, unless the forward fit of part0's points makes a turn decisive
+    where the view resolves the part (`HiddenView.resolves`), or the slide wins, unless the forward fit of part0's points makes a turn decisive
     (`FORWARD_EVIDENCE`)."""
     fits = {kind: fit_template(kind, part0, part1, cloud0, (guesses or {}).get(kind), steps)
             for kind in ("revolute", "prismatic")}
@@ -616,9 +634,9 @@ def fit_joint(part0: Tensor, part1: Tensor, cloud0: Tensor,
     if hidden is not None and prismatic.backward:
         axis, amount, slide_cost = fit_hidden_translation(hidden, prismatic.axis * prismatic.amount)
         fits["prismatic"] = replace(prismatic, axis=axis.to(prismatic.axis.dtype), amount=amount)
-        turn_hides_better = best is revolute and (
-            slide_cost - hidden_rotation_cost(hidden, revolute) > VIEW_EVIDENCE * hidden.tolerance_m)
-        best = revolute if turn_hides_better else fits["prismatic"]
+        turn_stands = best is revolute and (not hidden.resolves or (
+            slide_cost - hidden_rotation_cost(hidden, revolute) > VIEW_EVIDENCE * hidden.tolerance_m))
+        best = revolute if turn_stands else fits["prismatic"]
         if best.kind == "prismatic" and len(part0) >= MIN_INITIAL_POINTS:
             turn = _decisive_forward_turn(part0, part1, cloud0, guesses, steps, hidden)
             if turn is not None:

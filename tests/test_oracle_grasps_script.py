@@ -1,24 +1,17 @@
 """`scripts/oracle_grasps.py` on one procedural slide switch whose knob the oracle's best grasp does
 not open (results/oracle_solvability.json) but its second does: the tool must show both."""
 
-import importlib.util
 import re
-import sys
-from pathlib import Path
 
 import pytest
+from script_module import load_script
 
-SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "oracle_grasps.py"
 KEY = "proc_Switch_100003:joint_1"  # the middle knob of a three-gang slide switch
 
 
 @pytest.fixture(scope="module")
 def script():
-    spec = importlib.util.spec_from_file_location("oracle_grasps", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module  # its dataclasses look their module up while being built
-    spec.loader.exec_module(module)
-    return module
+    return load_script("oracle_grasps")
 
 
 def test_rank_lists_the_grasps_best_first_with_their_collisions(script, capsys):

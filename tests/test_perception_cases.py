@@ -1,23 +1,17 @@
 """`scripts/perception_cases.py` on a hand-made dump: a flap hinged on a plate, turned 1 rad."""
 
-import importlib.util
 import json
 import math
-import sys
 from pathlib import Path
 
 import pytest
 import torch
 
-SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "perception_cases.py"
+from script_module import load_script
 
 
 def _load_script():
-    spec = importlib.util.spec_from_file_location("perception_cases", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module  # its dataclasses look their module up while being built
-    spec.loader.exec_module(module)
-    return module
+    return load_script("perception_cases")
 
 
 def _grid(u0: float, u1: float, v0: float, v1: float, step: float) -> torch.Tensor:

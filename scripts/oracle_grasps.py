@@ -105,7 +105,7 @@ def rank(cfg: Rank) -> None:
     env, kin, grasps = _instance(cfg)
     sim = env.unwrapped.sim_env
     part, rest = oracle.part_points_world(sim), oracle.object_points_world(sim)
-    blockers, obstacles = oracle.IndexedPoints(np.concatenate([part, rest])), oracle.IndexedPoints(rest)
+    blockers = oracle.IndexedPoints(np.concatenate([part, rest]))
     sweep = ControllerConfig().pregrasp_distance
     print(f"{cfg.key}: {kin.joint_type}, front {np.round(sim.front, 2)}, {len(grasps)} grasps")
     for i, g in enumerate(grasps):

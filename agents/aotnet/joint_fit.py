@@ -611,8 +611,8 @@ def fit_joint(part0: Tensor, part1: Tensor, cloud0: Tensor,
     forward in the final view's); a backward prismatic joint is re-fitted to the view
     (`fit_hidden_translation`; its Chamfer cost is kept), and a backward revolute winner must also
     hide the part in that view better than the slide, by `VIEW_EVIDENCE` (`hidden_rotation_cost`),
-    where the view resolves the part (`HiddenView.resolves`), or the slide wins, unless the forward fit of part0's points makes a turn decisive
-    (`FORWARD_EVIDENCE`)."""
+    where the view resolves the part (`HiddenView.resolves`), or the slide wins, unless the forward
+    fit of part0's points makes a turn decisive (`FORWARD_EVIDENCE`)."""
     fits = {kind: fit_template(kind, part0, part1, cloud0, (guesses or {}).get(kind), steps)
             for kind in ("revolute", "prismatic")}
     hidden = HiddenView.build(part1, cloud0, eye) if eye is not None else None

@@ -300,14 +300,27 @@ class AOTEnv(BaseEnv):
     # ------------------------------------------------------------------------------------------ #
     # Episodes
     # ------------------------------------------------------------------------------------------ #
+    LISTED_INSTANCES = 12
+    """How many instance keys an unknown-instance error lists (a split holds hundreds)."""
+
+    def _valid_instances(self, object_id: str) -> str:
+        """The valid keys an unknown-instance error names: the object's own joints where the object is
+        in the task, else the first `LISTED_INSTANCES` and how many there are."""
+        valid = sorted({i.key for i in self.instances})
+        own = [k for k in valid if k.split(":")[0] == object_id]
+        if own:
+            return f"the object's joints in it: {', '.join(own)}"
+        more = f", ... ({len(valid)} in all)" if len(valid) > self.LISTED_INSTANCES else ""
+        return f"valid: {', '.join(valid[:self.LISTED_INSTANCES])}{more}"
+
     def choose_instance(self, seed: int | None, options: dict) -> Instance:
         """The instance of the next episode: named by options, else drawn with the seed."""
         object_id, joint = options.get("object_id"), options.get("joint")
         if object_id is not None:
             matches = [i for i in self.instances if i.object_id == str(object_id) and (joint is None or i.joint == joint)]
             if not matches:
-                valid = sorted({i.key for i in self.instances})
-                raise ValueError(f"no instance {object_id}:{joint} in task {self.task_spec.name}; valid: {', '.join(valid)}")
+                raise ValueError(f"no instance {object_id}:{joint} in task {self.task_spec.name}; "
+                                 f"{self._valid_instances(str(object_id))}")
             return matches[0]
         if joint is not None:
             raise ValueError("options['joint'] needs options['object_id']")

@@ -224,8 +224,11 @@ def test_reconfigures_only_when_the_instance_changes(raw_env):
         other = keys[1].split(":")
         _, info = raw_env.reset(seed=0, options={"object_id": other[0], "joint": other[1]})
         assert base.object is not art and f"{info['object_id']}:{info['joint']}" == keys[1]
-    with pytest.raises(ValueError, match="valid"):
+    with pytest.raises(ValueError, match="valid") as unknown:
         raw_env.reset(options={"object_id": "no-such-object"})
+    assert keys[0] in str(unknown.value) and str(unknown.value).count(":joint") <= base.LISTED_INSTANCES
+    with pytest.raises(ValueError, match=f"the object's joints in it: {keys[0]}"):  # a wrong joint
+        raw_env.reset(options={"object_id": first[0], "joint": "no-such-joint"})
 
 
 def test_same_seed_same_rollout(raw_env, source):

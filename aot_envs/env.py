@@ -307,7 +307,7 @@ class AOTEnv(BaseEnv):
         """The valid keys an unknown-instance error names: the object's own joints where the object is
         in the task, else the first `LISTED_INSTANCES` and how many there are."""
         valid = sorted({i.key for i in self.instances})
-        own = [k for k in valid if k.split(":")[0] == object_id]
+        own = sorted({i.key for i in self.instances if i.object_id == object_id})
         if own:
             return f"the object's joints in it: {', '.join(own)}"
         more = f", ... ({len(valid)} in all)" if len(valid) > self.LISTED_INSTANCES else ""

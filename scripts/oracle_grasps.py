@@ -53,16 +53,22 @@ class Trace(Rank):
     """Print every this many steps (and the step that succeeds)."""
 
 
+def _options(cfg: Rank) -> dict:
+    """The reset options that name cfg.key's instance."""
+    if ":" not in cfg.key:
+        raise SystemExit(f"--key must be <object_id>:<joint>, got {cfg.key!r}")
+    object_id, joint = cfg.key.split(":", 1)
+    return {"object_id": object_id, "joint": joint}
+
+
 def _instance(cfg: Rank):
     """(env, ground-truth kinematics, ranked grasps) after resetting the instance with cfg.seed."""
     from agents import oracle
     from aot_envs import make_any_part_env
 
-    if ":" not in cfg.key:
-        raise SystemExit(f"--key must be <object_id>:<joint>, got {cfg.key!r}")
-    object_id, joint = cfg.key.split(":", 1)
-    env = make_any_part_env("procedural" if object_id.startswith("proc_") else "partnet", cfg.dataset_dir)
-    env.reset(seed=cfg.seed, options={"object_id": object_id, "joint": joint})
+    options = _options(cfg)
+    env = make_any_part_env("procedural" if options["object_id"].startswith("proc_") else "partnet", cfg.dataset_dir)
+    env.reset(seed=cfg.seed, options=options)
     sim = env.unwrapped.sim_env
     kin = oracle.ground_truth_kinematics(sim)
     grasps = oracle.ground_grasps(oracle.part_points_world(sim), kin, sim.front, oracle.object_points_world(sim),
@@ -80,7 +86,7 @@ def _run(env, cfg: Rank, g, kin, every: int = 0) -> dict:
     """One episode with grasp g alone; prints a line every `every` steps (0: none)."""
     from agents.controller import InteractionController
 
-    obs, info = env.reset(seed=cfg.seed, options=dict(zip(("object_id", "joint"), cfg.key.split(":", 1))))
+    obs, info = env.reset(seed=cfg.seed, options=_options(cfg))
     sim = env.unwrapped.sim_env
     controller = InteractionController(g.grasp, kin, mode=g.mode)
     best, success, steps = 0.0, False, 0

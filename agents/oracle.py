@@ -125,22 +125,10 @@ def object_points_world(env, spacing: float = OBJECT_SPACING_M) -> np.ndarray:
     """(n, 3) points on the object's links other than the moving part, world, current state, about
     `spacing` m apart (see `OBJECT_SPACING_M`)."""
     import trimesh
-    from mani_skill.utils.geometry.trimesh_utils import get_render_shape_meshes, merge_meshes
 
-    meshes = []
-    for link in env.object.links:
-        if link is env.target_link or link.name == env.target_link.name:
-            continue
-        comp = link._objs[0].entity.find_component_by_type(__import__("sapien").render.RenderBodyComponent)
-        if comp is None:
-            continue
-        mesh = merge_meshes([m for shape in comp.render_shapes for m in get_render_shape_meshes(shape)])
-        if mesh is not None:
-            mesh.apply_transform(link.pose.to_transformation_matrix()[0].cpu().numpy())
-            meshes.append(mesh)
-    if not meshes:
+    mesh = env.links_mesh([link for link in env.object.links if link.name != env.target_link.name])
+    if mesh is None:
         return np.zeros((0, 3))
-    mesh = merge_meshes(meshes)
     n = int(np.clip(np.ceil(mesh.area / spacing**2), PART_SAMPLES, OBJECT_MAX_SAMPLES))
     pts, _ = trimesh.sample.sample_surface(mesh, n, seed=0)
     return np.asarray(pts, np.float64)
@@ -326,7 +314,10 @@ def _outward_directions(points: np.ndarray, kin: KinematicModel, force: np.ndarr
                         front: np.ndarray | None) -> list[np.ndarray]:
     """Unit directions to seek protrusions along (the approach comes against them), in preference
     order: the opening direction and the front (see `FRONT_ALIGNMENT`), then for revolute parts the
-    axis from the side facing up or the front (levers and knobs are pinched from along their axis)."""
+    axis from the side facing up or the front (levers and knobs are pinched from along their axis),
+    for a prismatic part no wider than a pinch the two level directions across the front (a slide
+    switch's knob, low on a plate that stands on the floor, is pinched from its sides: from the
+    front the hand's closing must be vertical to hold it, and reaches under the floor)."""
     directions = [force]
     if front is not None and force @ front < FRONT_ALIGNMENT:
         front = np.asarray(front, np.float64)
@@ -334,6 +325,11 @@ def _outward_directions(points: np.ndarray, kin: KinematicModel, force: np.ndarr
     if kin.joint_type == "revolute":
         side = np.array([0.0, 0.0, 1.0]) if abs(kin.axis[2]) > 0.5 else (front if front is not None else force)
         directions.append(kin.axis if kin.axis @ side >= 0 else -kin.axis)
+    elif front is not None and np.ptp(points, axis=0).max() <= MAX_PINCH_WIDTH_M:
+        across = np.cross(front, [0.0, 0.0, 1.0])
+        if np.linalg.norm(across) > 0.5:
+            across /= np.linalg.norm(across)
+            directions += [across, -across]
     _, rot, ext = _pca_frame(points)
     normal = rot[:, 0]
     if ext[0] < THIN_RATIO * ext[1]:
@@ -700,7 +696,8 @@ def ground_grasps(points: np.ndarray, kin: KinematicModel, front: np.ndarray | N
     opened them); with leverage before without (a pinch that closes along a revolute axis near it
     has none: `pivots_in_pinch`); an opening path clear of the rest of the object
     (`path_collisions`) before one that jams; planned depth before backed off; then kind, a protrusion's leverage (`SHORT_LEVER_FRACTION`:
-    labelled handles keep their place) and candidate order. The rest follow by how obstructed they
+    labelled handles keep their place), for a part no wider than a pinch one it moves across before
+    one it is drawn out of the fingertips by (`_pulled_out`), and candidate order. The rest follow by how obstructed they
     are. A grasp that repeats a better one is dropped (`drop_repeats`): the list is
     what the controller falls back on when a grasp fails.
     """
@@ -732,7 +729,8 @@ def ground_grasps(points: np.ndarray, kin: KinematicModel, front: np.ndarray | N
     # A small revolute part (no wider than a pinch: a toggle, a rocker) is also pushed at its
     # front-most end with closed fingers: a pinch within a finger pad of its axis turns inside the
     # fingers. (Pushes are for small parts only: on a door they came before its edge and opened less.)
-    if kin.joint_type == "revolute" and np.ptp(points, axis=0).max() <= MAX_PINCH_WIDTH_M:
+    small = np.ptp(points, axis=0).max() <= MAX_PINCH_WIDTH_M
+    if kin.joint_type == "revolute" and small:
         candidates += [(2, GroundedGrasp(g, "hook", r, "push")) for d in directions for g, r in _hooks(points, d, kin, points)]
     candidates += [(3, _edge_grasp(points, kin, directions[0]))]
     surface = points if part_surface is None else part_surface
@@ -757,12 +755,26 @@ def ground_grasps(points: np.ndarray, kin: KinematicModel, front: np.ndarray | N
         if hits <= COLLISION_TOLERANCE:  # the docstring's order: lift, pinch, leverage, clear path, depth, kind
             jams = path_collisions(grasp, kin, obstacles) > COLLISION_TOLERANCE
             lifts = g.kind == "hook" and _lifts(grasp, kin) and fingertip_collisions(grasp, blockers) <= COLLISION_TOLERANCE
-            key = (0, not lifts, g.kind == "hook", no_leverage, jams, grasp is not g.grasp, rank, short_lever, index)
+            key = (0, not lifts, g.kind == "hook", no_leverage, jams, grasp is not g.grasp, rank, short_lever,
+                   small and _pulled_out(grasp, kin), index)
         else:
             key = (1, hits, rank, no_leverage, index)
         ranked.append((key, GroundedGrasp(grasp, g.mode, g.region, g.kind)))
     ranked.sort(key=lambda r: r[0])
     return drop_repeats([g for _, g in ranked])
+
+
+PULLED_OUT_COS = 0.7
+"""A pinch pulls its part out of the fingers' open end when the opening motion at the grasp lies
+within acos(this) of the way back along its approach."""
+
+
+def _pulled_out(grasp: np.ndarray, kin: KinematicModel) -> bool:
+    """Whether the part's opening at `grasp` (4, 4) draws it out past the fingertips (see
+    `PULLED_OUT_COS`): a part no wider than a pinch is then held only where the pads' tips overlap it
+    (a slide knob pinched from above, which the fingers slid off as they rose), so among otherwise
+    equal grasps of a small part, one that it moves across comes first."""
+    return bool(kin.force_direction(grasp[:3, 3]) @ -grasp[:3, 2] > PULLED_OUT_COS)
 
 
 def _press(points: np.ndarray, force: np.ndarray) -> GroundedGrasp | None:

@@ -97,20 +97,39 @@ def _euler_xyz_from_matrix(rot: np.ndarray) -> np.ndarray:
     return np.array([a, b, c])
 
 
-def part_front(part_center: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-    """The horizontal direction a part faces: the side of the object's box it sits on, if any.
+def part_front(part_center: np.ndarray, bounds: tuple[np.ndarray, np.ndarray],
+               body_bounds: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
+    """The horizontal direction a part faces: the side of the object's body it stands out of, else
+    the side of the object's box it sits on, if any.
 
-    part_center: (3,); lo, hi: (3,) the object's world bounding box. Returns a unit (3,) with z = 0.
+    part_center: (3,); bounds: the object's world bounding box (lo (3,), hi (3,)); body_bounds: that of
+    its body (its static links; default: `bounds`). Returns a unit (3,) with z = 0.
+
+    A part whose centre lies outside the body's box faces the side it lies beyond (the farthest, in
+    fractions of the body's half-extent). That is asked of the body, not of the whole object: on a
+    switch plate's thin front, three toggles make the object's box as deep as they are, so a side
+    toggle's centre sits halfway into that depth and nearer a side face, and the side was taken for
+    its front. Otherwise a part faces the side whose face its centre is within `SIDE_FACE_GAP` of the
+    half-extent (a door in a cabinet's front), else `CANONICAL_FRONT` (lids, handles on top).
     """
-    center, half = (lo + hi) / 2, np.maximum((hi - lo) / 2, 1e-6)
+    def gaps(lo: np.ndarray, hi: np.ndarray) -> dict[tuple[int, float], float]:
+        """(axis, sign) -> distance of the centre inside that face, in fractions of the half-extent."""
+        center, half = (lo + hi) / 2, np.maximum((hi - lo) / 2, 1e-6)
+        return {(axis, sign): float((half[axis] - sign * (part_center[axis] - center[axis])) / half[axis])
+                for axis in (0, 1) for sign in (-1.0, 1.0)}
+
+    def facing(axis: int, sign: float) -> np.ndarray:
+        front = np.zeros(3)
+        front[axis] = sign
+        return front
+
+    beyond = {face: gap for face, gap in gaps(*(body_bounds or bounds)).items() if gap < 0}
+    if beyond:
+        return facing(*min(beyond, key=beyond.get))
     best, best_gap = CANONICAL_FRONT, SIDE_FACE_GAP
-    for axis in (0, 1):
-        for sign in (-1.0, 1.0):
-            gap = (half[axis] - sign * (part_center[axis] - center[axis])) / half[axis]
-            if gap < best_gap - 1e-9 or (abs(gap - best_gap) < 1e-9 and best is not CANONICAL_FRONT):
-                best_gap = gap
-                best = np.zeros(3)
-                best[axis] = sign
+    for face, gap in gaps(*bounds).items():
+        if gap < best_gap - 1e-9 or (abs(gap - best_gap) < 1e-9 and best is not CANONICAL_FRONT):
+            best, best_gap = facing(*face), gap
     return best
 
 
@@ -274,6 +293,9 @@ class AOTEnv(BaseEnv):
         offset = self._object_pose[0, :3].cpu().numpy()
         self.object_bounds = (lo + offset, hi + offset)
         """World bounding box of the object at rest: (3,), (3,)."""
+        body = self.links_mesh([link for link in self.object.links if link.name in self.loaded.static_links])
+        self.body_bounds = self.object_bounds if body is None else tuple(np.asarray(body.bounds, np.float64))
+        """World bounding box of the object's body (its static links), (3,), (3,): see `part_front`."""
         self._tcp_offset = None  # the TCP's offset from the root joints, measured at the first placement
         watched = (self.agent.finger1_link, self.agent.finger2_link, self.agent.robot.links_map["panda_hand"])
         self._contact_roles = {link._objs[0].entity: role for role, link in enumerate(watched)}
@@ -291,6 +313,18 @@ class AOTEnv(BaseEnv):
         if mesh is None:
             raise ValueError(f"link {self.instance.link} of {self.instance.object_id} has no {'visual' if visual else 'collision'} mesh")
         return mesh
+
+    def links_mesh(self, links: list[Link]) -> trimesh.Trimesh | None:
+        """The visual meshes of some of the object's `links`, merged, world frame, current state (None
+        if they have none)."""
+        meshes = []
+        for link in links:
+            comp = link._objs[0].entity.find_component_by_type(sapien.render.RenderBodyComponent)
+            mesh = None if comp is None else merge_meshes([m for shape in comp.render_shapes for m in get_render_shape_meshes(shape)])
+            if mesh is not None:
+                mesh.apply_transform(link.pose.to_transformation_matrix()[0].cpu().numpy())
+                meshes.append(mesh)
+        return merge_meshes(meshes) if meshes else None
 
     def _sample_part_points(self, n: int) -> np.ndarray:
         mesh = self.part_mesh(visual=False)
@@ -428,7 +462,7 @@ class AOTEnv(BaseEnv):
         swept = torch.cat([pts0, pts1])
         center = ((swept.max(0).values + swept.min(0).values) / 2).cpu().numpy()
         radius = float(torch.linalg.norm(swept - torch.as_tensor(center, dtype=torch.float32), dim=1).max())
-        self.front = part_front(center0, *self.object_bounds)
+        self.front = part_front(center0, self.object_bounds, self.body_bounds)
         """Horizontal direction the target part faces (camera and gripper start on that side)."""
         eye = sample_camera_eye(center, radius, self.camera_spec, rng, front=self.front)
         sensor = self._sensors["goal_camera"]

@@ -270,11 +270,23 @@ def test_aot_mode_returns_the_providers_vector(source):
 
 
 def test_part_front_picks_the_side_the_part_sits_on():
-    lo, hi = np.array([-0.3, -0.5, 0.0]), np.array([0.3, 0.5, 1.0])
-    np.testing.assert_allclose(part_front(np.array([-0.29, 0.1, 0.5]), lo, hi), [-1, 0, 0])
-    np.testing.assert_allclose(part_front(np.array([0.0, 0.48, 0.5]), lo, hi), [0, 1, 0])
+    box = np.array([-0.3, -0.5, 0.0]), np.array([0.3, 0.5, 1.0])
+    np.testing.assert_allclose(part_front(np.array([-0.29, 0.1, 0.5]), box), [-1, 0, 0])
+    np.testing.assert_allclose(part_front(np.array([0.0, 0.48, 0.5]), box), [0, 1, 0])
     # A part in the middle of the top (a lid) faces the canonical front.
-    np.testing.assert_allclose(part_front(np.array([0.0, 0.0, 1.0]), lo, hi), [-1, 0, 0])
+    np.testing.assert_allclose(part_front(np.array([0.0, 0.0, 1.0]), box), [-1, 0, 0])
+
+
+def test_a_part_standing_out_of_its_body_faces_that_side_even_near_another_side():
+    # A three-gang switch plate 1 cm thick (x in [0, 0.01]), 12 cm wide, toggles 2 cm proud of its
+    # front: a side toggle's centre lies halfway into the object's depth and 2 cm from its side.
+    box = np.array([-0.02, -0.06, 0.0]), np.array([0.01, 0.06, 0.12])
+    plate = np.array([0.0, -0.06, 0.0]), np.array([0.01, 0.06, 0.12])
+    side_toggle = np.array([-0.01, 0.04, 0.06])
+    np.testing.assert_allclose(part_front(side_toggle, box), [0, 1, 0])  # the object's box alone misleads
+    np.testing.assert_allclose(part_front(side_toggle, box, plate), [-1, 0, 0])
+    # A handle that stands out of the back of its body faces the back.
+    np.testing.assert_allclose(part_front(np.array([0.015, 0.0, 0.06]), (box[0], box[1] + [0.01, 0, 0]), plate), [1, 0, 0])
 
 
 @pytest.mark.gpu

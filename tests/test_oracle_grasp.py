@@ -695,3 +695,18 @@ def test_a_drawer_bar_seen_at_a_slant_is_pinched_along_an_opening_direction_10_d
     estimate = KinematicModel("prismatic", tilt @ kin.axis, np.zeros(3), kin.travel)
     g = ground_grasp(points, estimate, front=np.array([-1.0, 0.0, 0.0]))
     assert np.linalg.norm(g.grasp[:3, 3] - handle[:2].mean(0)) < 0.03, g.grasp[:3, 3]
+
+
+def test_a_low_slide_knob_beside_another_is_pinched_from_its_free_side_not_from_above():
+    # A 2.4 cm wide, 1.2 cm deep, 1.4 cm tall knob 3 cm above the ground, facing -x and sliding up
+    # 2 cm, with a neighbour 1.6 cm away along +y (a two-gang plate). From the front a level pinch's
+    # open finger meets the neighbour, and a vertical one reaches under the ground. From above the
+    # fingers are free, but the knob would be drawn out past their tips as it rises; from its free
+    # side (-y) the knob moves across the fingers.
+    knob = box_surface((-0.022, -0.012, 0.031), (-0.010, 0.012, 0.045), step=0.002)
+    neighbour = box_surface((-0.022, 0.028, 0.031), (-0.010, 0.052, 0.045), step=0.002)
+    slide = KinematicModel("prismatic", np.array([0.0, 0.0, 1.0]), knob.mean(0), 0.02)
+    grasps = ground_grasps(knob, slide, front=np.array([-1.0, 0.0, 0.0]), obstacles=neighbour)
+    assert grasps[0].mode == "grasp"
+    np.testing.assert_allclose(grasps[0].grasp[:3, 2], [0.0, 1.0, 0.0], atol=1e-6)  # approached from -y
+    assert any(g.grasp[2, 2] < -0.9 for g in grasps[1:])  # the pinch from above is still a fallback

@@ -124,6 +124,8 @@ class LoadedObject:
     """(3,), (3,): rest-pose bounding box in the articulation's root frame, metres (after scaling)."""
     passive_damping: float
     """Damping of the target joint's passive drive (restored by `release_drive`)."""
+    static_links: frozenset = frozenset()
+    """Names of the links welded to the root by fixed joints only: the object's body."""
     reach: float = 0.0
     """Revolute: largest distance of the moving part's collision hulls from the axis (m); 0 for prismatic."""
 
@@ -377,6 +379,7 @@ def load_articulation(
         rest_qpos=rest,
         bounds=(lo, hi),
         passive_damping=float(articulation.active_joints[joint_index].damping[0]),
+        static_links=frozenset(static),
     )
     if instance.joint_kind != PRISMATIC:
         loaded.reach = float(np.linalg.norm(_joint_frame_points(loaded)[:, 1:], axis=1).max())

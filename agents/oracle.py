@@ -50,6 +50,12 @@ KNOB_MIN_PROUD_M = 0.02
 at 1 m, so 2 cm is over 6 sigma)."""
 MAX_PINCH_WIDTH_M = 0.06
 """The Panda's fingers open 8 cm; a handle must be narrower than this across its short side."""
+
+
+def fits_in_pinch(points: np.ndarray) -> bool:
+    """Whether a part's points (M, 3) span no more than `MAX_PINCH_WIDTH_M` along every world axis
+    (a switch's toggle or knob, a small lever: a part the fingers could close around whole)."""
+    return bool(np.ptp(points, axis=0).max() <= MAX_PINCH_WIDTH_M)
 PART_SAMPLES = 16384
 FINGER_DEPTH_M = 0.021
 """The TCP sits at most this far below the grip's outer surface, so the finger pads wrap it; a thinner
@@ -325,7 +331,7 @@ def _outward_directions(points: np.ndarray, kin: KinematicModel, force: np.ndarr
     if kin.joint_type == "revolute":
         side = np.array([0.0, 0.0, 1.0]) if abs(kin.axis[2]) > 0.5 else (front if front is not None else force)
         directions.append(kin.axis if kin.axis @ side >= 0 else -kin.axis)
-    elif front is not None and np.ptp(points, axis=0).max() <= MAX_PINCH_WIDTH_M:
+    elif front is not None and fits_in_pinch(points):
         across = np.cross(front, [0.0, 0.0, 1.0])
         if np.linalg.norm(across) > 0.5:
             across /= np.linalg.norm(across)
@@ -729,7 +735,7 @@ def ground_grasps(points: np.ndarray, kin: KinematicModel, front: np.ndarray | N
     # A small revolute part (no wider than a pinch: a toggle, a rocker) is also pushed at its
     # front-most end with closed fingers: a pinch within a finger pad of its axis turns inside the
     # fingers. (Pushes are for small parts only: on a door they came before its edge and opened less.)
-    small = np.ptp(points, axis=0).max() <= MAX_PINCH_WIDTH_M
+    small = fits_in_pinch(points)
     if kin.joint_type == "revolute" and small:
         candidates += [(2, GroundedGrasp(g, "hook", r, "push")) for d in directions for g, r in _hooks(points, d, kin, points)]
     candidates += [(3, _edge_grasp(points, kin, directions[0]))]

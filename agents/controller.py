@@ -30,8 +30,9 @@ It never reads simulator state. Its stages:
    the `fallbacks`, if any, is tried instead, carried to where the part is (one failure can be
    chance, a nudge on the approach);
 6. `done` once the estimated travel reaches `goal_fraction` of the joint's travel while holding the
-   part (`hook_goal_fraction` for a part dragged with closed fingers, which slide along it, and
-   `prismatic_goal_fraction` for a pinched slide, whose limit ends it): it holds still.
+   part (`prismatic_goal_fraction` for a pinched slide, whose limit ends it; a part dragged with
+   closed fingers, which slide along it, is dragged to the episode's end: `hook_goal_fraction`): it
+   holds still.
 
 `mode="press"` is for buttons with a few millimetres of travel: fingers closed, the TCP pushes
 through the grasp point along the force direction by `press_depth_factor` times the travel.
@@ -200,10 +201,12 @@ class ControllerConfig:
     """Stop when the estimated travel reaches this fraction of the joint's travel. Past 1: the estimate
     from the TCP runs ahead of the part when the grip twists or slides, and the joint's limit stops
     the part anyway."""
-    hook_goal_fraction: float = 2.0
-    """The same for a dragged part (`mode="hook"`): closed fingers slide along it as they drag, so the
-    estimate runs well ahead of the part (a knob dragged by its face turned 0.65 of the estimate);
-    the joint's limit stops a part that has one."""
+    hook_goal_fraction: float = float("inf")
+    """The same for a dragged part (`mode="hook"`): none, it is dragged until the episode ends. Closed
+    fingers slide along what they drag, so the TCP's estimate says little of the part's travel (a knob
+    dragged by its face turned 0.65 of it; a toggle pushed at its end, whose travel near the axis is
+    read from the hand's own turn, half of it, and stopped at 2 times its travel the toggle stood at
+    47%); the joint's limit stops the part."""
     prismatic_goal_fraction: float = 2.0
     """The same for a pinched prismatic part: a travel perceived from two clouds can come out short (a
     drawer that hides its own front: 0.17 m for 0.37), and a slide's limit stops the part where it

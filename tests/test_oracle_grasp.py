@@ -494,7 +494,7 @@ def test_a_grasp_whose_opening_path_jams_on_the_object_gives_way_to_a_clear_one(
 
 def test_a_dragged_part_is_dragged_past_the_travel_a_pinch_would_stop_at():
     """Closed fingers slide along a part they drag, so the TCP's estimate runs ahead of the part: a
-    hook finishes only at `hook_goal_fraction` of the travel, a pinch at `goal_fraction`."""
+    hook never finishes (`hook_goal_fraction`), a pinch does at `goal_fraction`."""
     kin = KinematicModel("revolute", np.array([0.0, 0.0, 1.0]), np.zeros(3), 1.0)
     grasp = np.eye(4)
     grasp[:3, 3] = (0.3, 0.0, 0.5)
@@ -503,14 +503,14 @@ def test_a_dragged_part_is_dragged_past_the_travel_a_pinch_would_stop_at():
         c = InteractionController(grasp, kin, mode=mode)
         c._set_stage("open")
         c._held_at, c._held_rot = grasp[:3, 3].copy(), np.eye(3)
-        for angle in (1.2, 1.9, 2.1):  # past goal_fraction (1.1), short of and past hook_goal_fraction (2.0)
+        for angle in (1.2, 2.1, 6.0):  # past goal_fraction (1.1), and far past
             tcp = rotation_about(kin.axis, angle) @ grasp[:3, 3]
             c.act(dict(tcp_pose=np.r_[tcp, 1.0, 0, 0, 0], gripper_opening=np.array([0.02]),
                        finger_contact=np.array([1.0, 1.0])))
             if c.stage == "done":
                 finished[mode] = angle
                 break
-    assert finished == {"grasp": 1.2, "hook": 2.1}
+    assert finished == {"grasp": 1.2} and c.stage == "open"
 
 
 def test_a_pinched_slide_is_pulled_past_a_short_travel_estimate_a_turn_would_stop_at():

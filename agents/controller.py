@@ -204,9 +204,9 @@ class ControllerConfig:
     hook_goal_fraction: float = float("inf")
     """The same for a dragged part (`mode="hook"`): none, it is dragged until the episode ends. Closed
     fingers slide along what they drag, so the TCP's estimate says little of the part's travel (a knob
-    dragged by its face turned 0.65 of it; a toggle pushed at its end, whose travel near the axis is
-    read from the hand's own turn, half of it, and stopped at 2 times its travel the toggle stood at
-    47%); the joint's limit stops the part."""
+    dragged by its face turned 0.65 of it; a toggle pushed at its end stood at 47% when the hand's
+    turn, by which travel is read near an axis, reached twice the toggle's travel); the joint's limit
+    stops the part."""
     prismatic_goal_fraction: float = 2.0
     """The same for a pinched prismatic part: a travel perceived from two clouds can come out short (a
     drawer that hides its own front: 0.17 m for 0.37), and a slide's limit stops the part where it

@@ -62,7 +62,8 @@ def _options(cfg: Rank) -> dict:
 
 
 def _instance(cfg: Rank):
-    """(env, ground-truth kinematics, ranked grasps) after resetting the instance with cfg.seed."""
+    """(env, ground-truth kinematics, ranked grasps, the part's points, the rest of the object's) after
+    resetting the instance with cfg.seed."""
     from agents import oracle
     from aot_envs import make_any_part_env
 
@@ -71,9 +72,9 @@ def _instance(cfg: Rank):
     env.reset(seed=cfg.seed, options=options)
     sim = env.unwrapped.sim_env
     kin = oracle.ground_truth_kinematics(sim)
-    grasps = oracle.ground_grasps(oracle.part_points_world(sim), kin, sim.front, oracle.object_points_world(sim),
-                                  oracle.handle_points_world(sim))
-    return env, kin, grasps
+    part, rest = oracle.part_points_world(sim), oracle.object_points_world(sim)
+    grasps = oracle.ground_grasps(part, kin, sim.front, rest, oracle.handle_points_world(sim))
+    return env, kin, grasps, part, rest
 
 
 def _describe(g) -> str:
@@ -108,9 +109,8 @@ def rank(cfg: Rank) -> None:
     from agents import oracle
     from agents.controller import ControllerConfig
 
-    env, kin, grasps = _instance(cfg)
+    env, kin, grasps, part, rest = _instance(cfg)
     sim = env.unwrapped.sim_env
-    part, rest = oracle.part_points_world(sim), oracle.object_points_world(sim)
     blockers = oracle.IndexedPoints(np.concatenate([part, rest]))
     sweep = ControllerConfig().pregrasp_distance
     print(f"{cfg.key}: {kin.joint_type}, front {np.round(sim.front, 2)}, {len(grasps)} grasps")
@@ -121,7 +121,7 @@ def rank(cfg: Rank) -> None:
 
 
 def try_grasps(cfg: Try) -> None:
-    env, kin, grasps = _instance(cfg)
+    env, kin, grasps, *_ = _instance(cfg)
     for i, g in enumerate(grasps[:cfg.top]):
         r = _run(env, cfg, g, kin)
         print(f"{i:2d} {_describe(g)} -> {'OPENED' if r['success'] else 'lost  '} best {r['best']:.2f} "
@@ -129,7 +129,7 @@ def try_grasps(cfg: Try) -> None:
 
 
 def trace(cfg: Trace) -> None:
-    env, kin, grasps = _instance(cfg)
+    env, kin, grasps, *_ = _instance(cfg)
     if not 0 <= cfg.grasp < len(grasps):
         raise SystemExit(f"--grasp must be in [0, {len(grasps) - 1}] (the instance has {len(grasps)} grasps)")
     g = grasps[cfg.grasp]

@@ -213,12 +213,16 @@ def _starts(kind: str, source: Tensor, target: Tensor, guess: tuple[Tensor, Tens
     return vector, pivot
 
 
-PRUNE_AFTER = 3
-"""Adam steps after which a multi-start fit keeps only its KEEP_STARTS best starts (`descend_starts`)."""
+PRUNE_AFTER = 2
+"""Adam steps after which a multi-start fit keeps only its KEEP_STARTS best starts (`descend_starts`).
+Was 3 until session 35: on 370 dumped env perceptions (the table's 85, the seed-100 170, the train
+split's 85, the dev 30) 2 kept the same starts, so the same joints, masks and geometry, but for the
+losing template's cost in 3 (no decision flipped), and the median call ran 13% faster; 1 moved
+a window's axis 10 -> 36 degrees (docs/aotnet.md, "Where perception time goes")."""
 KEEP_STARTS = 8
 """Starts a multi-start fit descends after PRUNE_AFTER steps. On the procedural train split's 68
 instances, pruning 49 revolute / 26 prismatic starts (the network's guess included) to 8 after 3
-of 40 steps left every joint type and every axis but two already wrong ones (> 50 degrees off) as
+of 40 steps (session 14; PRUNE_AFTER was 3) left every joint type and every axis but two already wrong ones (> 50 degrees off) as
 without pruning; pruning after 1 step, or to 5 starts, flipped a type (docs/aotnet.md)."""
 ADAM_BETAS, ADAM_EPS = (0.9, 0.999), 1e-8
 """torch.optim.Adam's defaults."""

@@ -217,7 +217,7 @@ PRUNE_AFTER = 2
 """Adam steps after which a multi-start fit keeps only its KEEP_STARTS best starts (`descend_starts`).
 Was 3 until session 35: on 370 dumped env perceptions (the table's 85, the seed-100 170, the train
 split's 85, the dev 30) 2 kept the same starts, so the same joints, masks and geometry, but for the
-losing template's cost in 3 (no decision flipped), and the median call ran 13% faster; 1 moved
+losing template's cost in 3 (no decision flipped), and the median call ran 5-15% faster; 1 moved
 a window's axis 10 -> 36 degrees (docs/aotnet.md, "Where perception time goes")."""
 KEEP_STARTS = 8
 """Starts a multi-start fit descends after PRUNE_AFTER steps. On the procedural train split's 68

@@ -221,9 +221,9 @@ losing template's cost in 3 (no decision flipped), and the median call ran 5-15%
 a window's axis 10 -> 36 degrees (docs/aotnet.md, "Where perception time goes")."""
 KEEP_STARTS = 8
 """Starts a multi-start fit descends after PRUNE_AFTER steps. On the procedural train split's 68
-instances, pruning 49 revolute / 26 prismatic starts (the network's guess included) to 8 after 3
-of 40 steps (session 14; PRUNE_AFTER was 3) left every joint type and every axis but two already wrong ones (> 50 degrees off) as
-without pruning; pruning after 1 step, or to 5 starts, flipped a type (docs/aotnet.md)."""
+instances (session 14), pruning 49 revolute / 26 prismatic starts (the network's guess included) to
+8 after 3 of 40 steps left every joint type and every axis but two already wrong ones (> 50 degrees
+off) as without pruning; pruning after 1 step, or to 5 starts, flipped a type (docs/aotnet.md)."""
 ADAM_BETAS, ADAM_EPS = (0.9, 0.999), 1e-8
 """torch.optim.Adam's defaults."""
 

@@ -1,5 +1,6 @@
 """AOTNet's networks and losses: shapes, the paper's config, and Point2Mesh gradients."""
 
+import pytest
 import torch
 from torch import nn
 
@@ -79,3 +80,38 @@ def test_kinematic_loss_is_zero_for_a_perfect_prediction_and_positive_otherwise(
     wrong = dict(perfect, axis=-b.axis, direction=-b.axis)
     _, terms = kinematic_loss(wrong, b)
     assert float(terms["axis_cos"]) > 1.9 or float(terms["direction_cos"]) > 1.9
+
+
+def _perfect_kinematic_output(b):
+    centre = b.initial.mean(1)
+    scale = (b.initial - centre[:, None]).pow(2).sum(-1).mean(-1).sqrt()
+    return {"logits": torch.nn.functional.one_hot(b.kind, 2).float() * 1e4, "axis": b.axis,
+            "direction": b.axis, "pivot_normalized": (b.pivot - centre) / scale[:, None],
+            "amount": torch.stack([b.amount, b.amount], -1), "centre": centre, "scale": scale}
+
+
+def test_the_line_axis_loss_ignores_the_sign_and_its_gradient_turns_the_axis_onto_the_line():
+    b = data.kinematic_batch(8, 3)
+    rev = b.kind == data.REVOLUTE
+    assert rev.any() and (~rev).any()
+    out = _perfect_kinematic_output(b)
+    flipped = dict(out, axis=-b.axis)
+    _, signed = kinematic_loss(flipped, b, "signed")
+    _, line = kinematic_loss(flipped, b, "line")
+    assert float(signed["axis_cos"]) > 1.99 and float(line["axis_cos"]) < 1e-6  # the flip costs nothing as a line
+    # An axis 60 degrees off the line (either sign): one gradient step on the line term alone
+    # brings it closer to the line from both sides.
+    helper = torch.linalg.cross(b.axis, torch.tensor([[0.3, -0.5, 0.81]]).expand_as(b.axis))
+    helper = helper / helper.norm(dim=-1, keepdim=True)
+    for sign in (1.0, -1.0):
+        off = (sign * 0.5 * b.axis + 0.866 * helper).requires_grad_(True)
+        _, terms = kinematic_loss(dict(out, axis=off), b, "line")
+        terms["axis_cos"].backward()
+        assert off.grad[rev].abs().sum() > 0 and float(off.grad[~rev].abs().sum()) == 0  # revolute rows only
+        stepped = (off - 0.5 * off.grad).detach()
+        stepped = stepped / stepped.norm(dim=-1, keepdim=True)
+        before = (off.detach() * b.axis).sum(-1).abs()
+        after = (stepped * b.axis).sum(-1).abs()
+        assert bool((after[rev] > before[rev]).all())
+    with pytest.raises(ValueError, match="axis_loss"):
+        kinematic_loss(out, b, "unsigned")

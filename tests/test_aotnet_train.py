@@ -90,3 +90,12 @@ def test_ddp_with_two_cpu_processes(tmp_path):
     assert cfg["batch_size"] == 2
 
 
+def test_the_axis_loss_option_reaches_the_training_and_the_log_reports_the_line_error(tmp_path):
+    for loss in ("signed", "line"):
+        train(TrainConfig(**dict(TINY, steps=2, batch_size=8), out=tmp_path / loss, axis_loss=loss))
+    assert json.loads((tmp_path / "line" / "config.json").read_text())["axis_loss"] == "line"
+    held_out = _log(tmp_path / "line")[-1]["held_out"]
+    assert 0 <= held_out["axis_line_error_deg_median"] <= 90  # a line is at most 90 degrees off
+    a, b = _weights(tmp_path / "signed"), _weights(tmp_path / "line")
+    # Another loss, other gradients (of 8 pairs, some turn against the untrained axis guess).
+    assert any(not torch.equal(a[k], b[k]) for k in a)

@@ -5,12 +5,15 @@ within its valid range so that no parameter dominates), MSE on the pose's transl
 point-to-surface loss of the observed cloud against the predicted AOT through `aot_core`'s
 differentiable structure (it is what constrains the rotation, which symmetric shapes make
 ambiguous for any direct regression).
-Kinematic: cross-entropy on the joint type; `1 - cos` on the revolute axis or prismatic direction;
+Kinematic: cross-entropy on the joint type; `1 - cos` on the revolute axis (or `1 - |cos|`, its line:
+`kinematic_loss`'s `axis_loss`) and on the prismatic direction;
 L2 on the pivot (in units of the cloud's RMS radius, so that small and large objects weigh the same);
 L1 on the motion amount.
 """
 
 from __future__ import annotations
+
+from typing import Literal
 
 import torch
 import torch.nn.functional as F
@@ -63,15 +66,28 @@ def _masked_mean(x: Tensor, mask: Tensor) -> Tensor:
     return (x * mask).sum() / mask.sum().clamp(min=1)
 
 
-def kinematic_loss(out: dict[str, Tensor], batch: KinematicBatch) -> tuple[Tensor, dict[str, Tensor]]:
-    """The total loss and its terms (`ce`, `axis_cos`, `pivot_l2`, `direction_cos`, `amount_l1`)."""
+AxisLoss = Literal["signed", "line"]
+
+
+def kinematic_loss(out: dict[str, Tensor], batch: KinematicBatch, axis_loss: AxisLoss = "signed"
+                   ) -> tuple[Tensor, dict[str, Tensor]]:
+    """The total loss and its terms (`ce`, `axis_cos`, `pivot_l2`, `direction_cos`, `amount_l1`).
+
+    `axis_loss`: the revolute axis' term, `signed` (1 - cos: the axis whose positive turn is the
+    motion) or `line` (1 - |cos|: the axis' line, either sign). Why `line`: while the network cannot
+    yet tell which way a part turned, the signed term's gradients for the two signs cancel, and it
+    learned nothing, not even the line (docs/aotnet.md, "Shipped weights"); the sign-free term
+    learns the line, and the joint fit, which tries both turns, does not need the sign."""
     rev, pri = (batch.kind == REVOLUTE).float(), (batch.kind == PRISMATIC).float()
     pivot_target = (batch.pivot - out["centre"]) / out["scale"][:, None]
     amount_pred = torch.where(batch.kind == REVOLUTE, out["amount"][:, 0], out["amount"][:, 1] / out["scale"])
     amount_true = torch.where(batch.kind == REVOLUTE, batch.amount, batch.amount / out["scale"])
+    if axis_loss not in ("signed", "line"):
+        raise ValueError(f"axis_loss must be 'signed' or 'line', got {axis_loss!r}")
+    cos = (out["axis"] * batch.axis).sum(-1)
     terms = {
         "ce": F.cross_entropy(out["logits"], batch.kind),
-        "axis_cos": _masked_mean(1 - (out["axis"] * batch.axis).sum(-1), rev),
+        "axis_cos": _masked_mean(1 - (cos if axis_loss == "signed" else cos.abs()), rev),
         "pivot_l2": _masked_mean((out["pivot_normalized"] - pivot_target).norm(dim=-1), rev),
         "direction_cos": _masked_mean(1 - (out["direction"] * batch.axis).sum(-1), pri),
         "amount_l1": (amount_pred - amount_true).abs().mean(),

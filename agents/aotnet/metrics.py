@@ -50,8 +50,8 @@ def geometric_metrics(out: dict[str, Tensor], template_id: Tensor, params: Tenso
 
 @torch.no_grad()
 def kinematic_metrics(out: dict[str, Tensor], kind: Tensor, axis: Tensor, pivot: Tensor) -> dict:
-    """Joint-type accuracy; for revolute pairs the axis angle error (deg) and the pivot's distance to
-    the true axis line (m); for prismatic pairs the direction error (deg). Medians and means."""
+    """Joint-type accuracy; for revolute pairs the axis angle error (deg), the same ignoring the sign
+    (the axis' line), and the pivot's distance to the true axis line (m); for prismatic pairs the direction error (deg). Medians and means."""
     rev, pri = kind == REVOLUTE, kind == PRISMATIC
     res: dict = {"joint_type_accuracy": float((out["logits"].argmax(-1) == kind).float().mean()),
                  "n_revolute": int(rev.sum()), "n_prismatic": int(pri.sum())}
@@ -61,6 +61,7 @@ def kinematic_metrics(out: dict[str, Tensor], kind: Tensor, axis: Tensor, pivot:
         res[f"{prefix}_mean"] = float(x.mean()) if x.numel() else math.nan
 
     stats("axis_error_deg", angle_deg(out["axis"][rev], axis[rev]))
+    stats("axis_line_error_deg", angle_deg(out["axis"][rev], axis[rev], signed=False))  # either sign
     stats("pivot_error_m", point_line_distance(out["pivot"][rev], pivot[rev], axis[rev]))
     stats("direction_error_deg", angle_deg(out["direction"][pri], axis[pri]))
     return res

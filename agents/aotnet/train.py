@@ -36,7 +36,7 @@ from tqdm import tqdm
 
 from agents.aotnet import data as synth
 from agents.aotnet.encoder import EncoderConfig, Preset
-from agents.aotnet.losses import geometric_loss, kinematic_loss
+from agents.aotnet.losses import AxisLoss, geometric_loss, kinematic_loss
 from agents.aotnet.metrics import geometric_metrics, kinematic_metrics
 from agents.aotnet.model import build, checkpoint_payload, half_precision
 from agents.provenance import git_commit
@@ -62,6 +62,9 @@ class TrainConfig:
     """AdamW weight decay."""
     p2m_weight: float = 1.0
     """Weight of the Point2Mesh term in the geometric loss."""
+    axis_loss: AxisLoss = "signed"
+    """The kinematic net's revolute-axis term: `signed` (1 - cos; the shipped weights') or `line`
+    (1 - |cos|, either sign: it learns the axis' line where `signed` learned nothing; docs/aotnet.md)."""
     grad_clip: float = 1.0
     """Global gradient-norm clip."""
     seed: int = 0
@@ -116,7 +119,7 @@ def compute_loss(model: nn.Module, batch, cfg: TrainConfig) -> tuple[torch.Tenso
     names = (model.module if hasattr(model, "module") else model).names
     if cfg.net == "geometric":
         return geometric_loss(model(batch.cloud), batch, names, cfg.p2m_weight)
-    return kinematic_loss(model(batch.initial, batch.final), batch)
+    return kinematic_loss(model(batch.initial, batch.final), batch, cfg.axis_loss)
 
 
 def evaluate(model: nn.Module, cfg: TrainConfig, device: torch.device) -> dict:

@@ -68,26 +68,23 @@ def test_point2mesh_term_alone_backpropagates_into_the_estimator():
     assert float(sum(p.grad.abs().sum() for p in net.encoder.parameters() if p.grad is not None)) > 0
 
 
-def test_kinematic_loss_is_zero_for_a_perfect_prediction_and_positive_otherwise():
-    b = data.kinematic_batch(6, 0)
-    centre = b.initial.mean(1)
-    scale = (b.initial - centre[:, None]).pow(2).sum(-1).mean(-1).sqrt()
-    perfect = {"logits": torch.nn.functional.one_hot(b.kind, 2).float() * 1e4, "axis": b.axis,
-               "direction": b.axis, "pivot_normalized": (b.pivot - centre) / scale[:, None],
-               "amount": torch.stack([b.amount, b.amount], -1), "centre": centre, "scale": scale}
-    total, terms = kinematic_loss(perfect, b)
-    assert float(total) < 1e-4
-    wrong = dict(perfect, axis=-b.axis, direction=-b.axis)
-    _, terms = kinematic_loss(wrong, b)
-    assert float(terms["axis_cos"]) > 1.9 or float(terms["direction_cos"]) > 1.9
-
-
 def _perfect_kinematic_output(b):
+    """What a perfect kinematic net would output on batch b."""
     centre = b.initial.mean(1)
     scale = (b.initial - centre[:, None]).pow(2).sum(-1).mean(-1).sqrt()
     return {"logits": torch.nn.functional.one_hot(b.kind, 2).float() * 1e4, "axis": b.axis,
             "direction": b.axis, "pivot_normalized": (b.pivot - centre) / scale[:, None],
             "amount": torch.stack([b.amount, b.amount], -1), "centre": centre, "scale": scale}
+
+
+def test_kinematic_loss_is_zero_for_a_perfect_prediction_and_positive_otherwise():
+    b = data.kinematic_batch(6, 0)
+    perfect = _perfect_kinematic_output(b)
+    total, terms = kinematic_loss(perfect, b)
+    assert float(total) < 1e-4
+    wrong = dict(perfect, axis=-b.axis, direction=-b.axis)
+    _, terms = kinematic_loss(wrong, b)
+    assert float(terms["axis_cos"]) > 1.9 or float(terms["direction_cos"]) > 1.9
 
 
 def test_the_line_axis_loss_ignores_the_sign_and_its_gradient_turns_the_axis_onto_the_line():

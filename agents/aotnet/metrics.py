@@ -51,7 +51,8 @@ def geometric_metrics(out: dict[str, Tensor], template_id: Tensor, params: Tenso
 @torch.no_grad()
 def kinematic_metrics(out: dict[str, Tensor], kind: Tensor, axis: Tensor, pivot: Tensor) -> dict:
     """Joint-type accuracy; for revolute pairs the axis angle error (deg), the same ignoring the sign
-    (the axis' line), and the pivot's distance to the true axis line (m); for prismatic pairs the direction error (deg). Medians and means."""
+    (the axis' line), and the pivot's distance to the true axis line (m); for prismatic pairs the
+    direction error (deg). Medians and means."""
     rev, pri = kind == REVOLUTE, kind == PRISMATIC
     res: dict = {"joint_type_accuracy": float((out["logits"].argmax(-1) == kind).float().mean()),
                  "n_revolute": int(rev.sum()), "n_prismatic": int(pri.sum())}

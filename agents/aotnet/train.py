@@ -64,7 +64,7 @@ class TrainConfig:
     """Weight of the Point2Mesh term in the geometric loss."""
     axis_loss: AxisLoss = "signed"
     """The kinematic net's revolute-axis term: `signed` (1 - cos; the shipped weights') or `line`
-    (1 - |cos|, either sign: it learns the axis' line where `signed` learned nothing; docs/aotnet.md)."""
+    (1 - |cos|, either sign: it learns some of the axis' line where `signed` learned none; docs/aotnet.md)."""
     grad_clip: float = 1.0
     """Global gradient-norm clip."""
     seed: int = 0

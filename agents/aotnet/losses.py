@@ -77,7 +77,7 @@ def kinematic_loss(out: dict[str, Tensor], batch: KinematicBatch, axis_loss: Axi
     motion) or `line` (1 - |cos|: the axis' line, either sign). Why `line`: while the network cannot
     yet tell which way a part turned, the signed term's gradients for the two signs cancel, and it
     learned nothing, not even the line (docs/aotnet.md, "Shipped weights"); the sign-free term
-    learns the line, and the joint fit, which tries both turns, does not need the sign."""
+    learns some of the line, and the joint fit, which tries both turns, does not need the sign."""
     rev, pri = (batch.kind == REVOLUTE).float(), (batch.kind == PRISMATIC).float()
     pivot_target = (batch.pivot - out["centre"]) / out["scale"][:, None]
     amount_pred = torch.where(batch.kind == REVOLUTE, out["amount"][:, 0], out["amount"][:, 1] / out["scale"])

@@ -50,12 +50,6 @@ KNOB_MIN_PROUD_M = 0.02
 at 1 m, so 2 cm is over 6 sigma)."""
 MAX_PINCH_WIDTH_M = 0.06
 """The Panda's fingers open 8 cm; a handle must be narrower than this across its short side."""
-
-
-def fits_in_pinch(points: np.ndarray) -> bool:
-    """Whether a part's points (M, 3) span no more than `MAX_PINCH_WIDTH_M` along every world axis
-    (a switch's toggle or knob, a small lever: a part the fingers could close around whole)."""
-    return bool(np.ptp(points, axis=0).max() <= MAX_PINCH_WIDTH_M)
 PART_SAMPLES = 16384
 FINGER_DEPTH_M = 0.021
 """The TCP sits at most this far below the grip's outer surface, so the finger pads wrap it; a thinner
@@ -63,6 +57,12 @@ grip (a lever's arm) is pinched at half its thickness, where the pads (the last 
 MIN_FINGER_DEPTH_M = 0.006
 GRIP_GAP_M = 0.005
 """Along the approach, a gap this wide in the points under the pinch ends the grip (free space behind a bar)."""
+
+
+def fits_in_pinch(points: np.ndarray) -> bool:
+    """Whether a part's points (M, 3) span no more than `MAX_PINCH_WIDTH_M` along every world axis
+    (a switch's toggle or knob, a small lever: a part the fingers could close around whole)."""
+    return bool(np.ptp(points, axis=0).max() <= MAX_PINCH_WIDTH_M)
 
 
 @dataclass

@@ -78,12 +78,12 @@ def kinematic_loss(out: dict[str, Tensor], batch: KinematicBatch, axis_loss: Axi
     yet tell which way a part turned, the signed term's gradients for the two signs cancel, and it
     learned nothing, not even the line (docs/aotnet.md, "Shipped weights"); the sign-free term
     learns some of the line, and the joint fit, which tries both turns, does not need the sign."""
+    if axis_loss not in ("signed", "line"):
+        raise ValueError(f"axis_loss must be 'signed' or 'line', got {axis_loss!r}")
     rev, pri = (batch.kind == REVOLUTE).float(), (batch.kind == PRISMATIC).float()
     pivot_target = (batch.pivot - out["centre"]) / out["scale"][:, None]
     amount_pred = torch.where(batch.kind == REVOLUTE, out["amount"][:, 0], out["amount"][:, 1] / out["scale"])
     amount_true = torch.where(batch.kind == REVOLUTE, batch.amount, batch.amount / out["scale"])
-    if axis_loss not in ("signed", "line"):
-        raise ValueError(f"axis_loss must be 'signed' or 'line', got {axis_loss!r}")
     cos = (out["axis"] * batch.axis).sum(-1)
     terms = {
         "ce": F.cross_entropy(out["logits"], batch.kind),

@@ -218,7 +218,8 @@ PRUNE_AFTER = 2
 Was 3 until session 35: on 370 dumped env perceptions (the table's 85, the seed-100 170, the train
 split's 85, the dev 30) 2 kept the same starts, so the same joints, masks and geometry, but for the
 losing template's cost in 3 (no decision flipped), and the median call ran 5-15% faster; 1 moved
-a window's axis 10 -> 36 degrees (docs/aotnet.md, "Where perception time goes")."""
+a window's axis 10 -> 36 degrees. On a wider draw of 510 a few fits moved, no joint type
+(docs/aotnet.md, "Where perception time goes")."""
 KEEP_STARTS = 8
 """Starts a multi-start fit descends after PRUNE_AFTER steps. On the procedural train split's 68
 instances (session 14), pruning 49 revolute / 26 prismatic starts (the network's guess included) to

@@ -36,7 +36,7 @@ from agents.aotnet.encoder import EncoderConfig  # noqa: E402
 from agents.aotnet.losses import geometric_loss, kinematic_loss  # noqa: E402
 from agents.aotnet.metrics import angle_deg, geometric_metrics, kinematic_metrics, mask_iou, point_line_distance  # noqa: E402
 from agents.aotnet.model import build  # noqa: E402
-from agents.aotnet.perceive import PERCEPTION_THREADS, WEIGHTS_DIR, load_default_model, perceive  # noqa: E402
+from agents.aotnet.perceive import PERCEPTION_THREADS, WEIGHTS_DIR, load_default_model, network_joints, perceive  # noqa: E402
 from agents.aotnet.refine import refine, refine_joint  # noqa: E402
 from agents.provenance import git_commit, run_record  # noqa: E402
 
@@ -144,7 +144,9 @@ def synthetic(cfg: EvalConfig) -> dict:
             outs.append(models.kinematic(b.initial, b.final))
             batches.append(b)
     cat = lambda key, src: torch.cat([getattr(x, key) if not isinstance(x, dict) else x[key] for x in src])  # noqa: E731
-    kout = {k: cat(k, outs) for k in ("logits", "axis", "pivot", "direction", "amount")}
+    keys = ("logits", "axis", "pivot", "direction", "amount",
+            *(k for k in ("matched_axis", "matched_pivot", "matched_direction") if k in outs[0]))
+    kout = {k: cat(k, outs) for k in keys}
     res["kinematic"] = kinematic_metrics(kout, cat("kind", batches), cat("axis", batches), cat("pivot", batches))
     print("synthetic kinematic:", json.dumps(res["kinematic"]))
     if cfg.refine_steps:
@@ -346,6 +348,7 @@ def _episode(env, models, cfg: EvalConfig, obs: dict, info: dict) -> dict:
         row["pivot_error_m"] = float(point_line_distance(p.kinematic.pivot[None], pivot[None], axis[None])[0])
     if true_type == "prismatic" and p.kinematic.template == "prismatic":
         row["direction_error_deg"] = float(angle_deg(p.kinematic.axis[None], axis[None], signed=False)[0])
+    row |= _network_row(models.kinematic, initial[p.moving_mask], final[p.final_moving_mask], true_type, axis, pivot)
     if p.geometric is not None:
         grasps = aot.template(p.geometric.template).grasps(p.geometric.params[None], pose=p.geometric.pose[None])[0]
         part = env._part_points_world()[0].float().cpu()
@@ -358,6 +361,22 @@ def _episode(env, models, cfg: EvalConfig, obs: dict, info: dict) -> dict:
     if hasattr(env, "cloud_part_mask") and p.moving_mask is not None:
         truth = torch.as_tensor(env.cloud_part_mask[0], dtype=torch.bool)
         row["segmentation_iou"] = mask_iou(truth, p.moving_mask)
+    return row
+
+
+def _network_row(net, part0, part1, true_type: str, axis, pivot) -> dict:
+    """The kinematic network alone on the perceived part's placements: its joint type, and its
+    estimate of the true template's joint whatever type it chose (the joint fit decides the type)."""
+    if not (len(part0) and len(part1)):
+        return {}
+    joints = network_joints(net, part0, part1)
+    est = joints[true_type]
+    row = {"network_type_correct": max(joints.values(), key=lambda k: k.confidence).template == true_type}
+    if true_type == "revolute":
+        row["network_axis_error_deg"] = float(angle_deg(est.axis[None], axis[None], signed=False)[0])
+        row["network_pivot_error_m"] = float(point_line_distance(est.pivot[None], pivot[None], axis[None])[0])
+    else:
+        row["network_direction_error_deg"] = float(angle_deg(est.axis[None], axis[None], signed=False)[0])
     return row
 
 
@@ -374,7 +393,11 @@ def _summarize(rows: list[dict]) -> dict:
             "pivot_error_m_median": med("pivot_error_m"), "direction_error_deg_median": med("direction_error_deg"),
             "grasp_on_part_rate": rate("grasp_on_part"), "aot_grasp_on_part_rate": rate("aot_grasp_on_part"),
             "segmentation_iou_median": med("segmentation_iou"),
-            "latency_s_median": med("latency_s"), "low_confidence_rate": rate("low_confidence")}
+            "latency_s_median": med("latency_s"), "low_confidence_rate": rate("low_confidence"),
+            "network_joint_type_accuracy": rate("network_type_correct"),
+            "network_axis_error_deg_median": med("network_axis_error_deg"),
+            "network_pivot_error_m_median": med("network_pivot_error_m"),
+            "network_direction_error_deg_median": med("network_direction_error_deg")}
 
 
 def _check_targets(overall: dict) -> dict:

@@ -99,3 +99,16 @@ def test_the_axis_loss_option_reaches_the_training_and_the_log_reports_the_line_
     a, b = _weights(tmp_path / "signed"), _weights(tmp_path / "line")
     # Another loss, other gradients (of 8 pairs, some turn against the untrained axis guess).
     assert any(not torch.equal(a[k], b[k]) for k in a)
+
+
+def test_the_correspondence_option_reaches_the_network_its_log_and_its_shipped_weights(tmp_path):
+    train(TrainConfig(**dict(TINY, steps=2), out=tmp_path / "with"))
+    train(TrainConfig(**dict(TINY, steps=2), out=tmp_path / "without", correspondence=False))
+    held_out = _log(tmp_path / "with")[-1]["held_out"]
+    assert 0 <= held_out["matched_axis_line_error_deg_median"] <= 90
+    assert "matched_axis_error_deg_median" not in _log(tmp_path / "without")[-1]["held_out"]
+    assert _log(tmp_path / "with")[-1]["train"]["match_ce"] > 0
+    assert load_network(tmp_path / "with" / "weights.pt").correspondence is not None
+    assert load_network(tmp_path / "without" / "weights.pt").correspondence is None
+    with pytest.raises(ValueError, match="correspondence"):  # resuming with the other head is refused
+        train(TrainConfig(**dict(TINY, steps=4), out=tmp_path / "with", resume=True, correspondence=False))

@@ -82,6 +82,10 @@ class KinematicBatch:
     """(B, K) its parameters, zero-padded."""
     pose: Tensor
     """(B, 4, 4) its initial pose, template -> world (the final one is `joint_motion(...) @ pose`)."""
+    part_initial: Tensor
+    """(B, P, 3) the moving instance's initial render before augmentation (where the moving points are)."""
+    static_surface: Tensor
+    """(B, P, 3) the static surface that leftover points of both clouds were drawn from."""
 
 
 def max_params() -> int:
@@ -267,13 +271,15 @@ def kinematic_batch(batch: int, seed: int, cfg: DataConfig = DataConfig()) -> Ki
     camera = _cameras(names, tid, params, pose, g)
     initial = _render(names, tid, params, pose, camera, cfg.points, g)
     final = _render(names, tid, params, motion @ pose, camera, cfg.points, g)
-    # The same static surface (touching the initial part) stays put in both clouds.
+    # One static surface (touching the initial part), fixed in the world; each cloud keeps some of it
+    # with probability `static_surface_prob`, independently of the other.
     static = static_patch(initial, cfg.points, g)
+    part = initial
     initial, final = augment(initial, cfg, g, static), augment(final, cfg, g, static)
     c0 = initial.mean(1)
     pivot = through + axis * ((c0 - through) * axis).sum(-1, keepdim=True)
     pivot = torch.where(is_rev[:, None], pivot, torch.zeros_like(pivot))
-    return KinematicBatch(initial, final, kind, axis, pivot, amount, tid, params, pose)
+    return KinematicBatch(initial, final, kind, axis, pivot, amount, tid, params, pose, part, static)
 
 
 def stream(kind: str, batch: int, seed: int, start: int = 0, rank: int = 0, world: int = 1,

@@ -99,12 +99,20 @@ class PointEncoder(nn.Module):
     def out_dim(self) -> int:
         return 2 * self.cfg.dim
 
-    def forward(self, cloud: Tensor) -> Tensor:
+    def tokens(self, cloud: Tensor) -> tuple[Tensor, Tensor]:
+        """cloud (B, N, 3) -> group centres (B, G, 3) and the encoded tokens (B, 1 + G, dim), class token first."""
         x = subsample(cloud, self.cfg.points)
         centres, local = group(x, self.cfg.groups, self.cfg.group_size)
         tokens = self.token(local).max(dim=2).values  # (B, G, dim)
         b = tokens.shape[0]
         h = torch.cat([self.cls.expand(b, -1, -1), tokens], 1)
         h = h + torch.cat([self.cls_position.expand(b, -1, -1), self.position(centres)], 1)
-        h = self.norm(self.transformer(h))
+        return centres, self.norm(self.transformer(h))
+
+    @staticmethod
+    def pool(h: Tensor) -> Tensor:
+        """Encoded tokens (B, 1 + G, dim) -> feature (B, 2 dim): the class token and the max over the groups."""
         return torch.cat([h[:, 0], h[:, 1:].max(1).values], -1)
+
+    def forward(self, cloud: Tensor) -> Tensor:
+        return self.pool(self.tokens(cloud)[1])

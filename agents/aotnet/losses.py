@@ -8,7 +8,13 @@ ambiguous for any direct regression).
 Kinematic: cross-entropy on the joint type; `1 - cos` on the revolute axis (or `1 - |cos|`, its line:
 `kinematic_loss`'s `axis_loss`) and on the prismatic direction;
 L2 on the pivot (in units of the cloud's RMS radius, so that small and large objects weigh the same);
-L1 on the motion amount.
+L1 on the motion amount. With the correspondence head (`correspondence.py`): L2 from each initial
+group centre's match to where the true motion took it (`match_l2`, in cloud radii), cross-entropy
+of its attention over the final group centres against the one nearest that place (`match_ce`: a
+classification target trains matching faster than the L2 through the softmax alone), both on the
+centres the final view still sees, and binary cross-entropy on whether it moved (`moving_bce`) and
+whether the final view sees where it went (`visible_bce`); outlier centres, near neither the part nor
+the static surface, are left out of all four.
 """
 
 from __future__ import annotations
@@ -20,7 +26,7 @@ import torch.nn.functional as F
 from torch import Tensor
 
 from agents.aotnet import aot_adapter as aot
-from agents.aotnet.data import PRISMATIC, REVOLUTE, GeometricBatch, KinematicBatch
+from agents.aotnet.data import PRISMATIC, REVOLUTE, GeometricBatch, KinematicBatch, joint_motion
 
 
 def unit_params(names: list[str], template_id: Tensor, params: Tensor) -> Tensor:
@@ -80,6 +86,7 @@ def kinematic_loss(out: dict[str, Tensor], batch: KinematicBatch, axis_loss: Axi
     learns some of the line, and the joint fit, which tries both turns, does not need the sign."""
     if axis_loss not in ("signed", "line"):
         raise ValueError(f"axis_loss must be 'signed' or 'line', got {axis_loss!r}")
+    corr = correspondence_terms(out, batch) if "matched" in out else {}
     rev, pri = (batch.kind == REVOLUTE).float(), (batch.kind == PRISMATIC).float()
     pivot_target = (batch.pivot - out["centre"]) / out["scale"][:, None]
     amount_pred = torch.where(batch.kind == REVOLUTE, out["amount"][:, 0], out["amount"][:, 1] / out["scale"])
@@ -91,5 +98,44 @@ def kinematic_loss(out: dict[str, Tensor], batch: KinematicBatch, axis_loss: Axi
         "pivot_l2": _masked_mean((out["pivot_normalized"] - pivot_target).norm(dim=-1), rev),
         "direction_cos": _masked_mean(1 - (out["direction"] * batch.axis).sum(-1), pri),
         "amount_l1": (amount_pred - amount_true).abs().mean(),
-    }
+    } | corr
     return sum(terms.values()), terms
+
+
+OUTLIER_DISTANCE = 0.01
+"""m: a group centre farther than this from both the part's clean render and the static surface is
+an outlier (the renders' noise is 2 mm per axis), with no true match."""
+VISIBLE_DISTANCE = 0.1
+"""Cloud radii: a centre's true destination within this of a final point is in the final view (the
+clouds' point spacing is ~0.05 radii)."""
+
+
+def correspondence_targets(out: dict[str, Tensor], batch: KinematicBatch) -> dict[str, Tensor]:
+    """Per initial group centre (B, G): `target` (B, G, 3, normalized frame), where the true motion
+    took it (static centres stay); `moving`, whether it is on the moving part; `valid`, whether it
+    is no outlier; `visible`, whether the final cloud has a point there; `nearest` (B, G) int64, the
+    final group centre nearest its target."""
+    centre, scale = out["centre"], out["scale"]
+    world = centre[:, None] + scale[:, None, None] * out["centres0"]
+    to_part = torch.cdist(world, batch.part_initial).min(-1).values
+    to_static = torch.cdist(world, batch.static_surface).min(-1).values
+    moving = to_part < to_static
+    motion = joint_motion(batch.kind, batch.axis, batch.pivot, batch.amount)
+    moved = torch.einsum("bij,bgj->bgi", motion[:, :3, :3], world) + motion[:, None, :3, 3]
+    target = (torch.where(moving[..., None], moved, world) - centre[:, None]) / scale[:, None, None]
+    final = (batch.final - centre[:, None]) / scale[:, None, None]
+    return {"target": target, "moving": moving,
+            "valid": torch.minimum(to_part, to_static) < OUTLIER_DISTANCE,
+            "visible": torch.cdist(target, final).min(-1).values < VISIBLE_DISTANCE,
+            "nearest": torch.cdist(target, out["centres1"]).argmin(-1)}
+
+
+def correspondence_terms(out: dict[str, Tensor], batch: KinematicBatch) -> dict[str, Tensor]:
+    t = correspondence_targets(out, batch)
+    valid, seen = t["valid"].float(), (t["valid"] & t["visible"]).float()
+    bce = lambda logit, label: F.binary_cross_entropy_with_logits(logit, label.float(), reduction="none")  # noqa: E731
+    ce = F.cross_entropy(out["match_logits"].flatten(0, 1), t["nearest"].flatten(), reduction="none")
+    return {"match_l2": _masked_mean((out["matched"] - t["target"]).norm(dim=-1), seen),
+            "match_ce": _masked_mean(ce.view_as(seen), seen),
+            "moving_bce": _masked_mean(bce(out["moving_logit"], t["moving"]), valid),
+            "visible_bce": _masked_mean(bce(out["visible_logit"], t["visible"]), valid)}

@@ -52,7 +52,8 @@ def geometric_metrics(out: dict[str, Tensor], template_id: Tensor, params: Tenso
 def kinematic_metrics(out: dict[str, Tensor], kind: Tensor, axis: Tensor, pivot: Tensor) -> dict:
     """Joint-type accuracy; for revolute pairs the axis angle error (deg), the same ignoring the sign
     (the axis' line), and the pivot's distance to the true axis line (m); for prismatic pairs the
-    direction error (deg). Medians and means."""
+    direction error (deg). Medians and means. The same, prefixed `matched_`, for the joint solved
+    from the correspondence head's matches where the net has one."""
     rev, pri = kind == REVOLUTE, kind == PRISMATIC
     res: dict = {"joint_type_accuracy": float((out["logits"].argmax(-1) == kind).float().mean()),
                  "n_revolute": int(rev.sum()), "n_prismatic": int(pri.sum())}
@@ -65,4 +66,9 @@ def kinematic_metrics(out: dict[str, Tensor], kind: Tensor, axis: Tensor, pivot:
     stats("axis_line_error_deg", angle_deg(out["axis"][rev], axis[rev], signed=False))  # either sign
     stats("pivot_error_m", point_line_distance(out["pivot"][rev], pivot[rev], axis[rev]))
     stats("direction_error_deg", angle_deg(out["direction"][pri], axis[pri]))
+    if "matched_axis" in out:  # the joint solved from the correspondence head's matches
+        stats("matched_axis_error_deg", angle_deg(out["matched_axis"][rev], axis[rev]))
+        stats("matched_axis_line_error_deg", angle_deg(out["matched_axis"][rev], axis[rev], signed=False))
+        stats("matched_pivot_error_m", point_line_distance(out["matched_pivot"][rev], pivot[rev], axis[rev]))
+        stats("matched_direction_error_deg", angle_deg(out["matched_direction"][pri], axis[pri]))
     return res

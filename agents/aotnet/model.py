@@ -2,7 +2,9 @@
 
 - `GeometricNet`: one cloud -> which geometric AOT, its parameters and its pose (world frame).
 - `KinematicNet`: (initial, final) clouds, encoded separately by one shared encoder, features
-  concatenated -> revolute or prismatic, axis + pivot or direction, and the motion amount.
+  concatenated -> revolute or prismatic, axis + pivot or direction, and the motion amount; with
+  its correspondence head (`correspondence.py`) also where each initial group went, and the joint
+  solved from those matches (`matched_*`).
 
 Each network normalizes its input itself (so training and perception cannot disagree):
 the geometric net centres the cloud on its centroid (parameters stay metric); the kinematic net
@@ -18,6 +20,7 @@ import torch
 from torch import Tensor, nn
 
 from agents.aotnet import aot_adapter as aot
+from agents.aotnet.correspondence import CorrespondenceHead, joint_from_motion, rigid_motion
 from agents.aotnet.encoder import EncoderConfig, PointEncoder
 from agents.aotnet.heads import GeometricHeads, KinematicHeads, rotation_6d
 
@@ -53,40 +56,72 @@ class GeometricNet(nn.Module):
 class KinematicNet(nn.Module):
     kind = "kinematic"
 
-    def __init__(self, encoder: EncoderConfig = EncoderConfig(), names: list[str] | None = None):
+    def __init__(self, encoder: EncoderConfig = EncoderConfig(), names: list[str] | None = None,
+                 correspondence: bool = True):
         super().__init__()
         self.encoder_cfg = encoder
         self.names = ["revolute", "prismatic"]
         self.encoder = PointEncoder(encoder)
         self.heads = KinematicHeads(self.encoder.out_dim)
+        # Weights trained before session 36 have no correspondence head; they still load without one.
+        self.correspondence = CorrespondenceHead(encoder.dim, encoder.heads) if correspondence else None
 
     def forward(self, initial: Tensor, final: Tensor) -> dict[str, Tensor]:
         """initial, final (B, P, 3) world -> logits (B, 2), axis/direction (B, 3) unit,
-        pivot (B, 3) world, amount (B, 2) [revolute rad, prismatic m], centre (B, 3), scale (B,)."""
+        pivot (B, 3) world, amount (B, 2) [revolute rad, prismatic m], centre (B, 3), scale (B,).
+        With the correspondence head also: centres0 (B, G, 3), centres1 (B, G1, 3) and matched (B, G, 3) (normalized
+        frame), match_logits (B, G, G1), moving_logit and visible_logit (B, G), and the joint solved from the matches: matched_axis (B, 3)
+        unit, matched_pivot (B, 3) world, matched_direction (B, 3) unit, matched_amount (B, 2)."""
         centre = initial.mean(1)
         scale = rms_radius(initial, centre)
         norm = lambda c: (c - centre[:, None]) / scale[:, None, None]  # noqa: E731
-        out = self.heads(self.encoder(norm(initial)), self.encoder(norm(final)))
+        centres0, tokens0 = self.encoder.tokens(norm(initial))
+        centres1, tokens1 = self.encoder.tokens(norm(final))
+        out = self.heads(self.encoder.pool(tokens0), self.encoder.pool(tokens1))
         out["pivot_normalized"] = out["pivot"]
         out["pivot"] = centre + scale[:, None] * out["pivot"]
         out["amount"] = out["amount"] * torch.stack([torch.ones_like(scale), scale], -1)
         out["centre"], out["scale"] = centre, scale
+        if self.correspondence is not None:
+            out |= self.correspondence(tokens0[:, 1:], centres1, tokens1[:, 1:])
+            out["centres0"], out["centres1"] = centres0, centres1
+            weight = out["moving_logit"].sigmoid() * out["visible_logit"].sigmoid()
+            out |= matched_joint(centres0, out["matched"], weight, centre, scale)
         return out
+
+
+def matched_joint(source: Tensor, matched: Tensor, weight: Tensor, centre: Tensor, scale: Tensor
+                  ) -> dict[str, Tensor]:
+    """The joint of the matches: source, matched (B, G, 3) normalized, weight (B, G) (the
+    probability that a centre moved and stayed in view) -> matched_axis (B, 3), matched_pivot (B, 3) world, matched_direction (B, 3),
+    matched_amount (B, 2) [revolute rad, prismatic m]."""
+    rot, shift = rigid_motion(source, matched, weight)
+    axis, angle, pivot = joint_from_motion(rot, shift)
+    w = weight / weight.sum(-1, keepdim=True).clamp(min=1e-9)
+    move = (w[..., None] * (matched - source)).sum(1)  # mean displacement of the moving groups
+    length = move.norm(dim=-1)
+    return {"matched_axis": axis, "matched_pivot": centre + scale[:, None] * pivot,
+            "matched_direction": move / length[:, None].clamp(min=1e-9),
+            "matched_amount": torch.stack([angle, length * scale], -1)}
 
 
 NETS = {"geometric": GeometricNet, "kinematic": KinematicNet}
 
 
-def build(kind: str, encoder: EncoderConfig) -> nn.Module:
+def build(kind: str, encoder: EncoderConfig, correspondence: bool = True) -> nn.Module:
+    """A fresh network; `correspondence`: whether a kinematic net has its correspondence head."""
     if kind not in NETS:
         raise KeyError(f"unknown AOTNet network {kind!r}; valid: {', '.join(NETS)}")
-    return NETS[kind](encoder)
+    return KinematicNet(encoder, correspondence=correspondence) if kind == "kinematic" else NETS[kind](encoder)
 
 
 def checkpoint_payload(model: nn.Module) -> dict:
     """What a shipped weights file holds: enough to rebuild the network without its config."""
-    return {"kind": model.kind, "encoder": asdict(model.encoder_cfg), "names": model.names,
-            "state_dict": model.state_dict()}
+    payload = {"kind": model.kind, "encoder": asdict(model.encoder_cfg), "names": model.names,
+               "state_dict": model.state_dict()}
+    if model.kind == "kinematic":
+        payload["correspondence"] = model.correspondence is not None
+    return payload
 
 
 def half_precision(payload: dict) -> dict:
@@ -104,7 +139,8 @@ def load_network(path: str | Path) -> nn.Module:
                                 f"`python -m agents.aotnet.train` (see docs/aotnet.md)")
     blob = torch.load(path, map_location="cpu", weights_only=False)
     blob = blob.get("network", blob)  # a training checkpoint nests the payload
-    model = NETS[blob["kind"]](EncoderConfig(**blob["encoder"]), blob["names"])
+    extra = {"correspondence": blob.get("correspondence", False)} if blob["kind"] == "kinematic" else {}
+    model = NETS[blob["kind"]](EncoderConfig(**blob["encoder"]), blob["names"], **extra)
     if blob["kind"] == "geometric" and list(blob["names"]) != aot.geometric_names():
         raise ValueError(f"{path} was trained on templates {blob['names']}, but the AOT library now "
                          f"has {aot.geometric_names()}; retrain with `python -m agents.aotnet.train`")

@@ -26,7 +26,7 @@ from pathlib import Path
 import torch
 from torch import Tensor
 
-from agents.aotnet.data import KINEMATIC_NAMES, PRISMATIC
+from agents.aotnet.data import KINEMATIC_NAMES
 from agents.aotnet.encoder import subsample
 from agents.aotnet.model import GeometricNet, KinematicNet, load_network
 from agents.aotnet.joint_fit import FIT_STEPS, JointFit, fit_joint, land_motion
@@ -141,13 +141,25 @@ def check_cloud(cloud: Tensor, name: str) -> Tensor:
 
 
 @torch.no_grad()
-def _kinematics(net: KinematicNet, part0: Tensor, part1: Tensor) -> KinematicAOT:
+def network_joints(net: KinematicNet, part0: Tensor, part1: Tensor) -> dict[str, KinematicAOT]:
+    """The kinematic net's estimate of each template on the part's placements part0 (N, 3), part1
+    (M, 3): its classifier's probability of it, and the joint solved from its matches where it has
+    a correspondence head (`matched_*`), else its estimator's."""
     out = net(subsample(part0[None], NET_POINTS), subsample(part1[None], NET_POINTS))
     prob = out["logits"].softmax(-1)[0]
-    kind = int(prob.argmax())
-    if kind == PRISMATIC:
-        return KinematicAOT("prismatic", float(prob[kind]), out["direction"][0], None, float(out["amount"][0, 1]))
-    return KinematicAOT("revolute", float(prob[kind]), out["axis"][0], out["pivot"][0], float(out["amount"][0, 0]))
+    p = "matched_" if "matched_axis" in out else ""
+    return {"revolute": KinematicAOT("revolute", float(prob[0]), out[p + "axis"][0], out[p + "pivot"][0],
+                                     float(out[p + "amount"][0, 0])),
+            "prismatic": KinematicAOT("prismatic", float(prob[1]), out[p + "direction"][0], None,
+                                      float(out[p + "amount"][0, 1]))}
+
+
+def _kinematics(net: KinematicNet, part0: Tensor, part1: Tensor) -> KinematicAOT:
+    """The net's estimate of the template its classifier prefers (the joint fit's start for that
+    template). Starting the fit from a correspondence net's estimate of both templates, or of the
+    preferred one, each lost joint types on the dumped env clouds (docs/aotnet.md, "Shipped weights")."""
+    joints = network_joints(net, part0, part1)
+    return max(joints.values(), key=lambda k: k.confidence)  # a tie goes to revolute, as argmax did
 
 
 def _geometry(net: GeometricNet, part: Tensor, refine_steps: int) -> GeometricAOT:
@@ -291,5 +303,5 @@ def _perceive(initial: Tensor, final: Tensor, model: AOTNetModels | None, eye: T
                       mask0, mask1, net_kin, costs)
 
 
-__all__ = ["perceive", "load_default_model", "Perception", "KinematicAOT", "GeometricAOT", "AOTNetModels",
+__all__ = ["perceive", "load_default_model", "network_joints", "Perception", "KinematicAOT", "GeometricAOT", "AOTNetModels",
            "KINEMATIC_NAMES", "WEIGHTS_DIR"]

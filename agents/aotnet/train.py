@@ -65,6 +65,9 @@ class TrainConfig:
     axis_loss: AxisLoss = "signed"
     """The kinematic net's revolute-axis term: `signed` (1 - cos; the shipped weights') or `line`
     (1 - |cos|, either sign: it learns some of the axis' line where `signed` learned none; docs/aotnet.md)."""
+    correspondence: bool = True
+    """Give the kinematic net its correspondence head (where each initial group went; the joint solved
+    from the matches, `agents/aotnet/correspondence.py`). The weights shipped before session 36 had none."""
     grad_clip: float = 1.0
     """Global gradient-norm clip."""
     seed: int = 0
@@ -176,7 +179,7 @@ def train(cfg: TrainConfig) -> dict:
     ckpt_path = cfg.out / "checkpoint.pt"
 
     torch.manual_seed(cfg.seed)
-    net = build(cfg.net, EncoderConfig.preset(cfg.encoder)).to(device)
+    net = build(cfg.net, EncoderConfig.preset(cfg.encoder), cfg.correspondence).to(device)
     opt = torch.optim.AdamW(net.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     state = {"step": 0, "epochs": [], "sums": {}, "sum_steps": 0, "wall_s": 0.0}
     if cfg.resume:
@@ -186,6 +189,9 @@ def train(cfg: TrainConfig) -> dict:
         if blob["config"]["net"] != cfg.net or blob["config"]["encoder"] != cfg.encoder:
             raise ValueError(f"{ckpt_path} is a {blob['config']['net']}/{blob['config']['encoder']} run; "
                              f"resume it with the same --net and --encoder")
+        if blob["config"].get("correspondence", False) != cfg.correspondence and cfg.net == "kinematic":
+            raise ValueError(f"{ckpt_path} was trained with correspondence={blob['config'].get('correspondence', False)}; "
+                             f"resume it with the same --correspondence / --no-correspondence")
         net.load_state_dict(blob["network"]["state_dict"])
         opt.load_state_dict(blob["optimizer"])
         state = blob["state"]

@@ -69,9 +69,9 @@ class KinematicNet(nn.Module):
     def forward(self, initial: Tensor, final: Tensor) -> dict[str, Tensor]:
         """initial, final (B, P, 3) world -> logits (B, 2), axis/direction (B, 3) unit,
         pivot (B, 3) world, amount (B, 2) [revolute rad, prismatic m], centre (B, 3), scale (B,).
-        With the correspondence head also: centres0 (B, G, 3), centres1 (B, G1, 3) and matched (B, G, 3) (normalized
-        frame), match_logits (B, G, G1), moving_logit and visible_logit (B, G), and the joint solved from the matches: matched_axis (B, 3)
-        unit, matched_pivot (B, 3) world, matched_direction (B, 3) unit, matched_amount (B, 2)."""
+        With the correspondence head also: centres0 (B, G, 3), centres1 (B, G1, 3) and matched
+        (B, G, 3) in the normalized frame, match_logits (B, G, G1), moving_logit and visible_logit
+        (B, G), and the joint solved from the matches (`matched_joint`)."""
         centre = initial.mean(1)
         scale = rms_radius(initial, centre)
         norm = lambda c: (c - centre[:, None]) / scale[:, None, None]  # noqa: E731
@@ -93,8 +93,8 @@ class KinematicNet(nn.Module):
 def matched_joint(source: Tensor, matched: Tensor, weight: Tensor, centre: Tensor, scale: Tensor
                   ) -> dict[str, Tensor]:
     """The joint of the matches: source, matched (B, G, 3) normalized, weight (B, G) (the
-    probability that a centre moved and stayed in view) -> matched_axis (B, 3), matched_pivot (B, 3) world, matched_direction (B, 3),
-    matched_amount (B, 2) [revolute rad, prismatic m]."""
+    probability that a centre moved and stayed in view) -> matched_axis (B, 3) unit, matched_pivot
+    (B, 3) world, matched_direction (B, 3) unit, matched_amount (B, 2) [revolute rad, prismatic m]."""
     rot, shift = rigid_motion(source, matched, weight)
     axis, angle, pivot = joint_from_motion(rot, shift)
     w = weight / weight.sum(-1, keepdim=True).clamp(min=1e-9)

@@ -303,5 +303,5 @@ def _perceive(initial: Tensor, final: Tensor, model: AOTNetModels | None, eye: T
                       mask0, mask1, net_kin, costs)
 
 
-__all__ = ["perceive", "load_default_model", "network_joints", "Perception", "KinematicAOT", "GeometricAOT", "AOTNetModels",
-           "KINEMATIC_NAMES", "WEIGHTS_DIR"]
+__all__ = ["perceive", "load_default_model", "network_joints", "Perception", "KinematicAOT", "GeometricAOT",
+           "AOTNetModels", "KINEMATIC_NAMES", "WEIGHTS_DIR"]

@@ -5,9 +5,9 @@ little of it (the estimator MLP on them learns no revolute axis, docs/aotnet.md)
 group token attends to the final cloud's tokens (two transformer decoder layers); a last attention
 over the final group centres, plus a small offset, says where that group's centre went, one MLP
 whether it moved at all (static distractors do not) and one whether the final view sees where it
-went. The joint then follows in closed form: a Kabsch fit of the rigid motion of the centres that
-moved and stayed in view, weighted by those two probabilities (`rigid_motion`), and its screw axis
-(`joint_from_motion`). All in the kinematic net's normalized frame (initial centroid at the origin,
+went. The joint then follows in closed form (`model.matched_joint`): a Kabsch fit of the rigid
+motion from each centre to its likeliest match (the attention's argmax), weighted by those two
+probabilities (`rigid_motion`), and its screw axis (`joint_from_motion`). All in the kinematic net's normalized frame (initial centroid at the origin,
 unit RMS radius).
 """
 

@@ -71,7 +71,7 @@ class KinematicNet(nn.Module):
         pivot (B, 3) world, amount (B, 2) [revolute rad, prismatic m], centre (B, 3), scale (B,).
         With the correspondence head also: centres0 (B, G, 3), centres1 (B, G1, 3) and matched
         (B, G, 3) in the normalized frame, match_logits (B, G, G1), moving_logit and visible_logit
-        (B, G), and the joint solved from the matches (`matched_joint`)."""
+        (B, G), and the joint solved from each centre's likeliest match (`matched_joint`)."""
         centre = initial.mean(1)
         scale = rms_radius(initial, centre)
         norm = lambda c: (c - centre[:, None]) / scale[:, None, None]  # noqa: E731
@@ -86,7 +86,11 @@ class KinematicNet(nn.Module):
             out |= self.correspondence(tokens0[:, 1:], centres1, tokens1[:, 1:])
             out["centres0"], out["centres1"] = centres0, centres1
             weight = out["moving_logit"].sigmoid() * out["visible_logit"].sigmoid()
-            out |= matched_joint(centres0, out["matched"], weight, centre, scale)
+            # Solved from each centre's likeliest match, not the soft `matched` (trained by L2): a
+            # softmax average is pulled towards the final centres' mean, which on the env's dev parts
+            # put the pivot 21 cm off the axis, against 8 cm (axis 19 -> 12 degrees).
+            likeliest = torch.gather(centres1, 1, out["match_logits"].argmax(-1)[..., None].expand(-1, -1, 3))
+            out |= matched_joint(centres0, likeliest, weight, centre, scale)
         return out
 
 

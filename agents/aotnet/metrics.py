@@ -62,13 +62,10 @@ def kinematic_metrics(out: dict[str, Tensor], kind: Tensor, axis: Tensor, pivot:
         res[f"{prefix}_median"] = float(x.median()) if x.numel() else math.nan
         res[f"{prefix}_mean"] = float(x.mean()) if x.numel() else math.nan
 
-    stats("axis_error_deg", angle_deg(out["axis"][rev], axis[rev]))
-    stats("axis_line_error_deg", angle_deg(out["axis"][rev], axis[rev], signed=False))  # either sign
-    stats("pivot_error_m", point_line_distance(out["pivot"][rev], pivot[rev], axis[rev]))
-    stats("direction_error_deg", angle_deg(out["direction"][pri], axis[pri]))
-    if "matched_axis" in out:  # the joint solved from the correspondence head's matches
-        stats("matched_axis_error_deg", angle_deg(out["matched_axis"][rev], axis[rev]))
-        stats("matched_axis_line_error_deg", angle_deg(out["matched_axis"][rev], axis[rev], signed=False))
-        stats("matched_pivot_error_m", point_line_distance(out["matched_pivot"][rev], pivot[rev], axis[rev]))
-        stats("matched_direction_error_deg", angle_deg(out["matched_direction"][pri], axis[pri]))
+    # The estimator's joint, then the one solved from the correspondence head's matches if any.
+    for p in ("", "matched_") if "matched_axis" in out else ("",):
+        stats(f"{p}axis_error_deg", angle_deg(out[p + "axis"][rev], axis[rev]))
+        stats(f"{p}axis_line_error_deg", angle_deg(out[p + "axis"][rev], axis[rev], signed=False))  # either sign
+        stats(f"{p}pivot_error_m", point_line_distance(out[p + "pivot"][rev], pivot[rev], axis[rev]))
+        stats(f"{p}direction_error_deg", angle_deg(out[p + "direction"][pri], axis[pri]))
     return res

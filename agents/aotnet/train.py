@@ -189,8 +189,9 @@ def train(cfg: TrainConfig) -> dict:
         if blob["config"]["net"] != cfg.net or blob["config"]["encoder"] != cfg.encoder:
             raise ValueError(f"{ckpt_path} is a {blob['config']['net']}/{blob['config']['encoder']} run; "
                              f"resume it with the same --net and --encoder")
-        if blob["config"].get("correspondence", False) != cfg.correspondence and cfg.net == "kinematic":
-            raise ValueError(f"{ckpt_path} was trained with correspondence={blob['config'].get('correspondence', False)}; "
+        had_head = blob["config"].get("correspondence", False)  # runs before session 36 had none
+        if cfg.net == "kinematic" and had_head != cfg.correspondence:
+            raise ValueError(f"{ckpt_path} was trained with correspondence={had_head}; "
                              f"resume it with the same --correspondence / --no-correspondence")
         net.load_state_dict(blob["network"]["state_dict"])
         opt.load_state_dict(blob["optimizer"])

@@ -53,6 +53,7 @@ Priors choose:
 from __future__ import annotations
 
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, replace
 
 import torch
@@ -592,6 +593,28 @@ def fit_template(kind: str, part0: Tensor, part1: Tensor, cloud0: Tensor,
     return replace(world_fit(i), unturned=world_fit(unturned))
 
 
+PARALLEL_TEMPLATES = True
+"""Whether `fit_templates` fits the prismatic template in a second thread while this one fits the
+revolute. Same results bit for bit (each fit is deterministic and shares nothing); on the table's 85
+dumped perceptions, alternated per cloud with the sequential fits, the call ran a median 11% faster
+(session 37). The gain is bounded by the GIL: most of a fit is small torch ops and k-d queries."""
+
+
+def fit_templates(part0: Tensor, part1: Tensor, cloud0: Tensor,
+                  guesses: dict[str, tuple[Tensor, Tensor | None, float]] | None = None, steps: int = FIT_STEPS,
+                  backward: bool | None = None) -> dict[str, JointFit]:
+    """`fit_template` of both templates (arguments as there; guesses per template name): {kind: fit}."""
+    def fit(kind: str) -> JointFit:
+        return fit_template(kind, part0, part1, cloud0, (guesses or {}).get(kind), steps, backward=backward)
+
+    if not PARALLEL_TEMPLATES:
+        return {kind: fit(kind) for kind in ("revolute", "prismatic")}
+    # A pool per call (~0.1 ms): a module-level one would hang in a process forked after its first use.
+    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="prismatic-fit") as pool:
+        prismatic = pool.submit(fit, "prismatic")
+        return {"revolute": fit("revolute"), "prismatic": prismatic.result()}
+
+
 def _viewed(fit: JointFit | None, hidden: HiddenView, ahead: HiddenView | None = None) -> JointFit | None:
     """A forward fit (and its `unturned` one) with its `view_cost`: the part's final points moved back
     against the initial view (`hidden`), plus, given `ahead`, its initial points moved forward
@@ -618,8 +641,7 @@ def fit_joint(part0: Tensor, part1: Tensor, cloud0: Tensor,
     hide the part in that view better than the slide, by `VIEW_EVIDENCE` (`hidden_rotation_cost`),
     where the view resolves the part (`HiddenView.resolves`), or the slide wins, unless the forward
     fit of part0's points makes a turn decisive (`FORWARD_EVIDENCE`)."""
-    fits = {kind: fit_template(kind, part0, part1, cloud0, (guesses or {}).get(kind), steps)
-            for kind in ("revolute", "prismatic")}
+    fits = fit_templates(part0, part1, cloud0, guesses, steps)
     hidden = HiddenView.build(part1, cloud0, eye) if eye is not None else None
     if hidden is not None and not fits["prismatic"].backward:
         ahead = HiddenView.build(part0, cloud1, eye) if cloud1 is not None else None
@@ -667,8 +689,8 @@ def _decisive_forward_turn(part0: Tensor, part1: Tensor, cloud0: Tensor, guesses
     covers where it was, but the strip of it still seen turns onto the final door far better than it
     slides, where the backward fits (final points moved back onto the whole initial cloud, half of
     them ignored) tie."""
-    revolute, slide = (_viewed(fit_template(kind, part0, part1, cloud0, (guesses or {}).get(kind), steps, backward=False),
-                               hidden) for kind in ("revolute", "prismatic"))
+    fits = fit_templates(part0, part1, cloud0, guesses, steps, backward=False)
+    revolute, slide = (_viewed(fits[kind], hidden) for kind in ("revolute", "prismatic"))
     # (The margin is stronger than BACKWARD_REVOLUTE_MARGIN, so it also covers a further turn.)
     return revolute if revolute.decision_cost < FORWARD_EVIDENCE * slide.decision_cost else None
 

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 import torch
 
-from agents.aotnet import joint_fit
+from agents.aotnet import joint_fit, parallel
 from agents.aotnet.joint_fit import (VIEW_EVIDENCE, HiddenView, JointFit, ViewDepth, fit_hidden_translation,
                                     fit_joint, hidden_rotation_cost, land_motion, trimmed_chamfer)
 from agents.aotnet.segment import segment_moving
@@ -261,25 +261,14 @@ def test_the_templates_fitted_in_two_threads_are_those_fitted_one_after_the_othe
     c0, c1, _, _ = _scene("door")
     seg = segment_moving(c0, c1, torch.as_tensor(EYE, dtype=torch.float32))
     args = (c0[seg.initial_mask], c1[seg.final_mask], c0)
-    monkeypatch.setattr(joint_fit, "PARALLEL_TEMPLATES", True)
+    monkeypatch.setattr(parallel, "PARALLEL", True)
     threaded = joint_fit.fit_templates(*args)
-    monkeypatch.setattr(joint_fit, "PARALLEL_TEMPLATES", False)
+    monkeypatch.setattr(parallel, "PARALLEL", False)
     alone = joint_fit.fit_templates(*args)
     for kind in ("revolute", "prismatic"):
         a, b = threaded[kind], alone[kind]
         assert a.kind == b.kind == kind and a.cost == b.cost and a.amount == b.amount
         assert torch.equal(a.axis, b.axis) and (a.pivot is None or torch.equal(a.pivot, b.pivot))
-
-
-def test_an_error_in_the_second_threads_fit_reaches_the_caller(monkeypatch):
-    def fit_template(kind, *args, **kwargs):
-        if kind == "prismatic":
-            raise ValueError("prismatic fit failed")
-        return JointFit("revolute", torch.tensor([0.0, 0.0, 1.0]), torch.zeros(3), 1.0, 1.0, False)
-    monkeypatch.setattr(joint_fit, "PARALLEL_TEMPLATES", True)
-    monkeypatch.setattr(joint_fit, "fit_template", fit_template)
-    with pytest.raises(ValueError, match="prismatic fit failed"):
-        joint_fit.fit_templates(torch.zeros(30, 3), torch.zeros(30, 3), torch.zeros(30, 3))
 
 
 def test_a_drawer_that_hides_its_own_front_is_fitted_backwards_as_a_slide():

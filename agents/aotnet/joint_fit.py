@@ -53,7 +53,6 @@ Priors choose:
 from __future__ import annotations
 
 from collections.abc import Callable
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, replace
 
 import torch
@@ -63,6 +62,7 @@ from torch import Tensor
 from agents.aotnet.data import axis_angle_matrix
 from agents.aotnet.encoder import subsample
 from agents.aotnet.model import rms_radius
+from agents.aotnet.parallel import both
 from agents.aotnet.segment import distinct_points, median_kth_distance, view_coordinates
 
 TRIM = 0.3
@@ -593,26 +593,16 @@ def fit_template(kind: str, part0: Tensor, part1: Tensor, cloud0: Tensor,
     return replace(world_fit(i), unturned=world_fit(unturned))
 
 
-PARALLEL_TEMPLATES = True
-"""Whether `fit_templates` fits the prismatic template in a second thread while this one fits the
-revolute. Same results bit for bit (each fit is deterministic and shares nothing); on the table's 85
-dumped perceptions, alternated per cloud with the sequential fits, the call ran a median 11% faster
-(session 37). The gain is bounded by the GIL: most of a fit is small torch ops and k-d queries."""
-
-
 def fit_templates(part0: Tensor, part1: Tensor, cloud0: Tensor,
                   guesses: dict[str, tuple[Tensor, Tensor | None, float]] | None = None, steps: int = FIT_STEPS,
                   backward: bool | None = None) -> dict[str, JointFit]:
-    """`fit_template` of both templates (arguments as there; guesses per template name): {kind: fit}."""
-    def fit(kind: str) -> JointFit:
-        return fit_template(kind, part0, part1, cloud0, (guesses or {}).get(kind), steps, backward=backward)
+    """`fit_template` of both templates (arguments as there; guesses per template name): {kind: fit},
+    side by side (`parallel.both`)."""
+    def fit(kind: str) -> Callable[[], JointFit]:
+        return lambda: fit_template(kind, part0, part1, cloud0, (guesses or {}).get(kind), steps, backward=backward)
 
-    if not PARALLEL_TEMPLATES:
-        return {kind: fit(kind) for kind in ("revolute", "prismatic")}
-    # A pool per call (~0.1 ms): a module-level one would hang in a process forked after its first use.
-    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="prismatic-fit") as pool:
-        prismatic = pool.submit(fit, "prismatic")
-        return {"revolute": fit("revolute"), "prismatic": prismatic.result()}
+    revolute, prismatic = both(fit("revolute"), fit("prismatic"))
+    return {"revolute": revolute, "prismatic": prismatic}
 
 
 def _viewed(fit: JointFit | None, hidden: HiddenView, ahead: HiddenView | None = None) -> JointFit | None:
@@ -659,10 +649,12 @@ def fit_joint(part0: Tensor, part1: Tensor, cloud0: Tensor,
     revolute = fits["revolute"]
     best = revolute if beats_slide(revolute) else prismatic
     if hidden is not None and prismatic.backward:
-        axis, amount, slide_cost = fit_hidden_translation(hidden, prismatic.axis * prismatic.amount)
+        ask_view = best is revolute and hidden.resolves  # only then does the turn's view cost decide
+        (axis, amount, slide_cost), turn_cost = both(
+            lambda: fit_hidden_translation(hidden, prismatic.axis * prismatic.amount),
+            lambda: hidden_rotation_cost(hidden, revolute) if ask_view else None)
         fits["prismatic"] = replace(prismatic, axis=axis.to(prismatic.axis.dtype), amount=amount)
-        turn_stands = best is revolute and (not hidden.resolves or (
-            slide_cost - hidden_rotation_cost(hidden, revolute) > VIEW_EVIDENCE * hidden.tolerance_m))
+        turn_stands = best is revolute and (not ask_view or slide_cost - turn_cost > VIEW_EVIDENCE * hidden.tolerance_m)
         best = revolute if turn_stands else fits["prismatic"]
         if best.kind == "prismatic" and len(part0) >= MIN_INITIAL_POINTS:
             turn = _decisive_forward_turn(part0, part1, cloud0, guesses, steps, hidden)

@@ -23,6 +23,7 @@ from agents.aotnet import aot_adapter as aot
 from agents.aotnet.correspondence import CorrespondenceHead, joint_from_motion, rigid_motion
 from agents.aotnet.encoder import EncoderConfig, PointEncoder
 from agents.aotnet.heads import GeometricHeads, KinematicHeads, rotation_6d
+from agents.aotnet.parallel import both
 
 
 def rms_radius(cloud: Tensor, centre: Tensor) -> Tensor:
@@ -66,17 +67,19 @@ class KinematicNet(nn.Module):
         # Weights trained before session 36 have no correspondence head; they still load without one.
         self.correspondence = CorrespondenceHead(encoder.dim, encoder.heads) if correspondence else None
 
-    def forward(self, initial: Tensor, final: Tensor) -> dict[str, Tensor]:
+    def forward(self, initial: Tensor, final: Tensor, side_by_side: bool = False) -> dict[str, Tensor]:
         """initial, final (B, P, 3) world -> logits (B, 2), axis/direction (B, 3) unit,
         pivot (B, 3) world, amount (B, 2) [revolute rad, prismatic m], centre (B, 3), scale (B,).
         With the correspondence head also: centres0 (B, G, 3), centres1 (B, G1, 3) and matched
         (B, G, 3) in the normalized frame, match_logits (B, G, G1), moving_logit and visible_logit
-        (B, G), and the joint solved from each centre's likeliest match (`matched_joint`)."""
+        (B, G), and the joint solved from each centre's likeliest match (`matched_joint`).
+        side_by_side: encode the two clouds in two threads (`parallel.both`; for one-thread inference:
+        in training each thread would take torch's whole intra-op pool)."""
         centre = initial.mean(1)
         scale = rms_radius(initial, centre)
         norm = lambda c: (c - centre[:, None]) / scale[:, None, None]  # noqa: E731
-        centres0, tokens0 = self.encoder.tokens(norm(initial))
-        centres1, tokens1 = self.encoder.tokens(norm(final))
+        encode0, encode1 = (lambda: self.encoder.tokens(norm(initial))), (lambda: self.encoder.tokens(norm(final)))
+        (centres0, tokens0), (centres1, tokens1) = both(encode0, encode1) if side_by_side else (encode0(), encode1())
         out = self.heads(self.encoder.pool(tokens0), self.encoder.pool(tokens1))
         out["pivot_normalized"] = out["pivot"]
         out["pivot"] = centre + scale[:, None] * out["pivot"]

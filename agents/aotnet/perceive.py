@@ -145,7 +145,7 @@ def network_joints(net: KinematicNet, part0: Tensor, part1: Tensor) -> dict[str,
     """The kinematic net's estimate of each template on the part's placements part0 (N, 3), part1
     (M, 3): its classifier's probability of it, and the joint solved from its matches where it has
     a correspondence head (`matched_*`), else its estimator's."""
-    out = net(subsample(part0[None], NET_POINTS), subsample(part1[None], NET_POINTS))
+    out = net(subsample(part0[None], NET_POINTS), subsample(part1[None], NET_POINTS), side_by_side=True)
     prob = out["logits"].softmax(-1)[0]
     p = "matched_" if "matched_axis" in out else ""
     return {"revolute": KinematicAOT("revolute", float(prob[0]), out[p + "axis"][0], out[p + "pivot"][0],

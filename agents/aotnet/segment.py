@@ -30,6 +30,8 @@ import torch
 from scipy.spatial import cKDTree
 from torch import Tensor
 
+from agents.aotnet.parallel import both
+
 
 @dataclass
 class Segmentation:
@@ -181,16 +183,20 @@ def _segment_distinct(initial: Tensor, final: Tensor, eye: Tensor | None, radius
                       vote_k: int) -> Segmentation:
     """`segment_moving` on clouds without repeated points."""
     k = max(vote_k, 5)
-    (d0, i0), (d1, i1) = self_knn(initial, k), self_knn(final, k)
-    near01, near10 = nearest_distance(initial, final), nearest_distance(final, initial)
+    eye = None if eye is None else torch.as_tensor(eye, dtype=initial.dtype)
+
+    def side(cloud: Tensor, other: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor | None]:
+        """One cloud's self-kNN (distances, indices), nearest distances to the other and surface gap."""
+        d, i = self_knn(cloud, k)
+        return d, i, nearest_distance(cloud, other), None if eye is None else surface_gap(cloud, other, eye)
+
+    (d0, i0, near01, gap0), (d1, i1, near10, gap1) = both(lambda: side(initial, final), lambda: side(final, initial))
     spacing0, spacing1 = local_spacing(d0), local_spacing(d1)
     tol0, tol1 = radius_factor * spacing0, radius_factor * spacing1
     raw0, raw1 = near01 > tol0, near10 > tol1
     changed0, changed1 = _vote(raw0, i0[:, :vote_k]), _vote(raw1, i1[:, :vote_k])
     if eye is None:
         return Segmentation(changed0, changed1, float(tol0.median()), changed0, changed1, spacing0)
-    eye = torch.as_tensor(eye, dtype=initial.dtype)
-    moved0 = _moved(raw0, surface_gap(initial, final, eye), tol0, spacing0)
-    moved1 = _moved(raw1, surface_gap(final, initial, eye), tol1, spacing1)
+    moved0, moved1 = _moved(raw0, gap0, tol0, spacing0), _moved(raw1, gap1, tol1, spacing1)
     return Segmentation(_vote(moved0, i0[:, :vote_k]), _vote(moved1, i1[:, :vote_k]), float(tol0.median()),
                         changed0, changed1, spacing0)

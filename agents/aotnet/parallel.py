@@ -5,8 +5,9 @@ independent pairs: the two clouds' sides of segmentation, the kinematic net's tw
 the joint fit's two templates and a backward fit's two view fits. Each runs the same arithmetic in
 either thread, so results are the same bit for bit; what a pair gains is bounded by the GIL (small
 torch ops and k-d queries hold it between their kernels) and by a free core. Session 37, on the
-table's 85 dumped perceptions (docs/aotnet.md, "Where perception time goes"): the fits' pairs alone
-took the median call 0.198 -> 0.179 s with a core free, and left it as it was beside a busy process.
+table's 85 dumped perceptions (docs/aotnet.md, "Where perception time goes"): the four pairs took
+the median call 0.195 -> 0.158 s with a core free, and left it as it was beside a busy process.
+(A worker thread runs torch's intra-op setting too: `perceive`'s one thread holds in both.)
 """
 from __future__ import annotations
 

@@ -15,8 +15,7 @@ import torch
 
 from agents.aotnet import joint_fit, parallel
 from agents.aotnet.joint_fit import (VIEW_EVIDENCE, HiddenView, JointFit, ViewDepth, fit_hidden_translation,
-                                    fit_joint, hidden_rotation_cost, hidden_translation_cost, land_motion,
-                                    trimmed_chamfer)
+                                    fit_joint, hidden_rotation_cost, land_motion, trimmed_chamfer)
 from agents.aotnet.segment import segment_moving
 
 EYE = np.array([-1.3, 0.5, 1.1])
@@ -330,26 +329,6 @@ def test_the_view_depth_of_a_cloud_with_repeated_points_is_that_of_its_distinct_
     assert repeated.depth_tolerance == once.depth_tolerance > 0
 
 
-def test_points_on_a_surface_seen_obliquely_touch_its_unfiltered_depth_not_the_min_filtered_one():
-    # The depth map's min-filter (free space is judged against the nearest depth within the ray
-    # matching radius) stands in front of a surface the camera sees at a grazing angle, so a part
-    # flush with it seemed not to touch it: a drawer's true slide back cost 47-63 mm, more than a turn.
-    g = torch.Generator().manual_seed(0)
-    a, b = torch.rand(2, 3000, 1, generator=g)
-    floor = torch.tensor([-1.0, -1.0, 0.0]) + a * torch.tensor([2.0, 0.0, 0.0]) + b * torch.tensor([0.0, 2.0, 0.0])
-    eye = torch.tensor([-2.5, 0.0, 0.6])  # low over the floor: rays graze it
-    view = ViewDepth.build(floor, eye)
-    on_floor = floor[::7][None]  # points of the surface itself
-    filtered = float(view.hidden_fit_cost(on_floor, contact=1.0)[0])
-    unfiltered = float(view.hidden_fit_cost(on_floor, contact=1.0, on_surface=True)[0])
-    assert unfiltered < 0.25 * filtered and unfiltered < 0.5 * view.depth_tolerance  # 13 mm against 168
-    ahead, _ = view.gap(on_floor[0])
-    assert float(ahead.median()) < -0.5 * view.depth_tolerance  # the filtered depth stands in front
-    # Where a point fell, the unfiltered surface is that cell's nearest seen depth.
-    seen = torch.isfinite(view.depth)
-    assert bool((view.surface[seen] >= view.depth[seen] - 1e-6).all())
-
-
 def test_a_point_behind_the_camera_lies_off_the_seen_surface():
     # A fit's translation can carry points behind the camera, where the ray coordinates flip sign:
     # that must cost, not pay (a negative "off" made the cost unbounded below).
@@ -390,7 +369,7 @@ def test_a_turned_flap_hides_better_turned_back_than_slid_back():
     # flap back flush with the wall it came from, and its own turn does.
     wall, flap1, eye, truth = _flap_turned_out()
     hidden = HiddenView.build(flap1, wall, eye)
-    slide_cost = hidden_translation_cost(hidden)
+    _, _, slide_cost = fit_hidden_translation(hidden)
     turn_cost = hidden_rotation_cost(hidden, truth)
     assert slide_cost - turn_cost > VIEW_EVIDENCE * hidden.tolerance_m
     # 1.2-1.8 mm against 14: where the turn's descent ends depends on the depth map's cell edges
@@ -403,7 +382,7 @@ def test_a_slid_box_hides_as_well_slid_back_as_any_turn_can_beat_by_the_evidence
     # good its Chamfer, is let stand (drawers beat the Chamfer margin by turning 90 degrees inwards).
     wall, box, eye = _wall_and_box()
     hidden = HiddenView.build(box, wall, eye)
-    slide_cost = hidden_translation_cost(hidden)
+    _, _, slide_cost = fit_hidden_translation(hidden)
     assert slide_cost < VIEW_EVIDENCE * hidden.tolerance_m
     # And a 90-degree turn into the wall about the box's back edge hides it no better than that.
     turn = JointFit("revolute", torch.tensor([0.0, 0.0, -1.0]), torch.tensor([0.0, 0.2, 0.3]), math.pi / 2, 0.0, True)

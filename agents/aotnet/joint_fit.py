@@ -360,11 +360,6 @@ class ViewDepth:
     nearest_seen: Tensor
     """(X, Y, 2) ray coordinates of the nearest cell's centre that saw something."""
     depth_tolerance: float
-    surface: Tensor
-    """(X, Y) the depth of the nearest cell a point fell in, unfiltered: where the surface is. `depth`
-    takes the nearest depth within the matching radius, which is right for free space but stands
-    nearer than the surface where the view sees it obliquely (5-10 cm on a cabinet's drawer front
-    seen from above), so a part flush with it seems not to touch it (`hidden_fit_cost`)."""
 
     @classmethod
     def build(cls, surface: Tensor, eye: Tensor, k: int = 4, ray_factor: float = 2.0) -> "ViewDepth":
@@ -395,27 +390,22 @@ class ViewDepth:
         grid = torch.where(grid >= 1e9, torch.tensor(float("inf")), grid)
         _, index = distance_transform_edt(~torch.isfinite(grid).numpy(), return_indices=True)
         nearest = origin + (torch.as_tensor(index, dtype=torch.float32).permute(1, 2, 0) + 0.5) * cell
-        raw = flat.reshape(int(size[0]), int(size[1]))
-        _, fell = distance_transform_edt(~torch.isfinite(raw).numpy(), return_indices=True)
-        surface = raw[torch.as_tensor(fell[0]), torch.as_tensor(fell[1])]  # each cell: its nearest cell with a point
-        return cls(eye, forward, origin, cell, grid, nearest, depth_tol, surface)
+        return cls(eye, forward, origin, cell, grid, nearest, depth_tol)
 
-    def gap(self, points: Tensor, on_surface: bool = False) -> tuple[Tensor, Tensor]:
+    def gap(self, points: Tensor) -> tuple[Tensor, Tensor]:
         """How each of points (..., 3) lies against the seen surface along its ray (m): (in front, off),
         both (...,). `in front`: seen depth minus the point's depth (negative behind the surface), nan on
         a ray that saw nothing; `off`: for those, the offset from the nearest ray that saw something,
-        at the point's depth, else 0. In the units of the points. The seen depth is `depth`, or with
-        on_surface the unfiltered `surface`."""
+        at the point's depth, else 0. In the units of the points."""
         shape = points.shape[:-1]
         rays, depth = view_coordinates(points.reshape(-1, 3), self.eye, self.forward)
         with torch.no_grad():
             ij = ((rays - self.origin) / self.cell).floor().long()
             ij = torch.stack([ij[:, 0].clamp(0, self.depth.shape[0] - 1), ij[:, 1].clamp(0, self.depth.shape[1] - 1)], -1)
             seen = self.depth[ij[:, 0], ij[:, 1]]
-            at = self.surface[ij[:, 0], ij[:, 1]] if on_surface else seen
             to = self.nearest_seen[ij[:, 0], ij[:, 1]]
         hit = torch.isfinite(seen)
-        ahead = torch.where(hit, torch.where(hit, at, depth) - depth, torch.tensor(float("nan")))
+        ahead = torch.where(hit, torch.where(hit, seen, depth) - depth, torch.tensor(float("nan")))
         off = torch.where(hit, torch.zeros_like(depth), ((rays - to).pow(2).sum(-1).add(1e-12).sqrt() + self.cell) * depth.abs())
         return ahead.reshape(shape), off.reshape(shape)
 
@@ -427,15 +417,13 @@ class ViewDepth:
     def _violation(self, ahead: Tensor, off: Tensor) -> Tensor:
         return torch.relu(torch.nan_to_num(ahead, nan=0.0) - self.depth_tolerance) + off
 
-    def hidden_fit_cost(self, points: Tensor, contact: float, on_surface: bool = False) -> Tensor:
+    def hidden_fit_cost(self, points: Tensor, contact: float) -> Tensor:
         """(H,) the cost of a placement of a part's points (H, P, 3) that the view may have hidden: the
         mean of their `free_space_violation`, plus the mean depth gap of the `contact` fraction of
         them nearest the surface (a hidden part still touches what hides it: a drawer's front is
-        flush with the cabinet's), measured to `depth`, or with on_surface to the unfiltered `surface`."""
+        flush with the cabinet's)."""
         ahead, off = self.gap(points)
         violation = self._violation(ahead, off)
-        if on_surface:
-            ahead = self.gap(points, on_surface=True)[0]
         touch = torch.where(torch.isnan(ahead), off, torch.nan_to_num(ahead, nan=0.0).abs())  # no nan in any branch's gradient
         keep = max(1, int(round(contact * points.shape[-2])))
         return violation.mean(-1) + touch.topk(keep, dim=-1, largest=False).values.mean(-1)
@@ -444,15 +432,12 @@ class ViewDepth:
 VIEW_EVIDENCE = 0.25
 """In a backward fit with the camera position, the revolute template that won by Chamfer must also
 hide the part in the initial view better than the slide does (`hidden_rotation_cost` against
-`hidden_translation_cost`) by this fraction of the view's depth tolerance (its point spacing),
+`fit_hidden_translation`'s cost) by this fraction of the view's depth tolerance (its point spacing),
 else the slide wins: a difference below the spacing is no evidence, and the revolute's two extra
 degrees of freedom buy a lower cost on any part. Set on 44 backward fits of three train-split dumps
 (seeds 0-3, 10-15, 20-25): the true revolutes' margins were 0.35-0.44 tolerances (and a faucet's
 18), those of the drawers that beat the Chamfer margin -0.6-0.14; one window's 0.05 is lost.
-Errors 5 -> 2 of 44 (docs/aotnet.md). Since session 37 both costs measure the contact to the surface
-itself (`ViewDepth.surface`), not to the min-filtered depth: on the 370 dumped perceptions and the
-env section's 85 three backward fits changed, each to its true type (two drawers, a window), and
-nothing else moved; the fraction was kept."""
+Errors 5 -> 2 of 44 (docs/aotnet.md)."""
 
 
 VIEW_RESOLVED_RADII = 3.0
@@ -493,9 +478,9 @@ class HiddenView:
                                (eye - centre) / scale)
         return cls(centre, scale, source, view)
 
-    def cost(self, moved: Tensor, on_surface: bool = False) -> Tensor:
+    def cost(self, moved: Tensor) -> Tensor:
         """(H,) `ViewDepth.hidden_fit_cost` of H placements moved (H, P, 3) of `source`, normalized units."""
-        return self.view.hidden_fit_cost(moved, HIDDEN_CONTACT, on_surface)
+        return self.view.hidden_fit_cost(moved, HIDDEN_CONTACT)
 
     def moved_violation_m(self, fit: "JointFit", amount: float) -> float:
         """The mean `ViewDepth.free_space_violation` of the part's points moved by `amount` along `fit`
@@ -515,27 +500,6 @@ class HiddenView:
         return self.scale >= VIEW_RESOLVED_RADII * self.tolerance_m
 
 
-def _descend_hidden_translation(hidden: HiddenView, guess: Tensor | None, on_surface: bool, steps: int, lr: float
-                                ) -> tuple[Tensor, float]:
-    """`fit_hidden_translation`'s search, with the contact to `ViewDepth.depth` or to its unfiltered
-    `surface` (on_surface): (t (3,) moving the final points back, normalized units; its cost, m)."""
-    basis = torch.cat([principal_axes(hidden.source), torch.eye(3)])
-    starts = torch.cat([torch.cat([basis, -basis]) * d for d in HIDDEN_FIT_DISTANCES])
-    if guess is not None:
-        starts = torch.cat([(guess.float() / hidden.scale)[None], starts])
-
-    def score(v: Tensor) -> tuple[Tensor, Tensor]:
-        cost = hidden.cost(hidden.source[None] + v[:, None], on_surface)
-        return cost, cost + TRANSLATION_WEIGHT * v.norm(dim=-1)
-
-    objective = lambda p: score(p[0])[1]
-    [vector] = descend_starts([-starts], objective, objective, steps, lr)  # the fit moves the final points back
-    with torch.no_grad():
-        cost, total = score(vector)
-        i = int(total.argmin())
-    return vector[i], float(cost[i]) * hidden.scale
-
-
 @torch.enable_grad()
 def fit_hidden_translation(hidden: HiddenView, guess: Tensor | None = None, steps: int = HIDDEN_FIT_STEPS,
                            lr: float = 0.02) -> tuple[Tensor, float, float]:
@@ -544,39 +508,37 @@ def fit_hidden_translation(hidden: HiddenView, guess: Tensor | None = None, step
     saw as empty, with a fifth of them touching the surface it saw (`HiddenView.cost`), world frame.
     Minimizes that cost + TRANSLATION_WEIGHT |t| (in part radii) from starts along the part's
     principal and the world axes plus `guess` (3,), a world translation (e.g. the Chamfer fit's).
-    Returns (unit direction (3,), amount m, cost m).
-    The contact is to the view's min-filtered depth, which stands nearer than an obliquely seen
-    surface, so the fitted slide comes out short (`land_motion` re-chooses the amount); the same search
-    with the contact to the surface itself drifted 11-30 degrees off on table drawers (the unfiltered
-    surface is piecewise flat, its only gradient along the rays), so the direction is this one's and
-    the view evidence's price is `hidden_translation_cost`'s."""
-    back, cost = _descend_hidden_translation(hidden, guess, False, steps, lr)
-    amount = float(back.norm())
-    return -back / max(amount, 1e-9), amount * hidden.scale, cost
+    Returns (unit direction (3,), amount m, cost m)."""
+    basis = torch.cat([principal_axes(hidden.source), torch.eye(3)])
+    starts = torch.cat([torch.cat([basis, -basis]) * d for d in HIDDEN_FIT_DISTANCES])
+    if guess is not None:
+        starts = torch.cat([(guess.float() / hidden.scale)[None], starts])
 
+    def score(v: Tensor) -> tuple[Tensor, Tensor]:
+        cost = hidden.cost(hidden.source[None] + v[:, None])
+        return cost, cost + TRANSLATION_WEIGHT * v.norm(dim=-1)
 
-@torch.enable_grad()
-def hidden_translation_cost(hidden: HiddenView, guess: Tensor | None = None, steps: int = HIDDEN_FIT_STEPS,
-                            lr: float = 0.02) -> float:
-    """How well a slide can hide the part in the initial view, for the view evidence (`VIEW_EVIDENCE`):
-    `fit_hidden_translation`'s search with the contact to the surface itself (`ViewDepth.surface`),
-    its cost, m. With the min-filtered depth the true slide of a drawer seen from above cost 47-63 mm
-    (its front, flush with the cabinet, seemed 5-10 cm behind the surface), more than a turn that
-    tucks the drawer into the cabinet; on the surface, 6-9 mm."""
-    return _descend_hidden_translation(hidden, guess, True, steps, lr)[1]
+    objective = lambda p: score(p[0])[1]
+    [vector] = descend_starts([-starts], objective, objective, steps, lr)  # the fit moves the final points back
+    with torch.no_grad():
+        cost, total = score(vector)
+        i = int(total.argmin())
+        t = -vector[i]
+    amount = float(t.norm())
+    return t / max(amount, 1e-9), amount * hidden.scale, float(cost[i]) * hidden.scale
 
 
 @torch.enable_grad()
 def hidden_rotation_cost(hidden: HiddenView, fit: "JointFit", steps: int = HIDDEN_FIT_STEPS, lr: float = 0.02
                          ) -> float:
     """How well the revolute motion of `fit` (world frame), descended from there on the same view cost
-    as `hidden_translation_cost` (+ the ANGLE_WEIGHT prior), hides the part in the initial view: the
+    as `fit_hidden_translation` (+ the ANGLE_WEIGHT prior), hides the part in the initial view: the
     cost, m. The comparison with the slide's cost is fair only when both are fitted to it."""
     vector = -(fit.axis * fit.amount).float()[None]  # moves the final points back
     pivot = ((fit.pivot.float() - hidden.centre) / hidden.scale)[None]
 
     def score(p: list[Tensor]) -> tuple[Tensor, Tensor]:
-        cost = hidden.cost(move("revolute", p[0], p[1], hidden.source), on_surface=True)
+        cost = hidden.cost(move("revolute", p[0], p[1], hidden.source))
         return cost, cost + ANGLE_WEIGHT * p[0].norm(dim=-1)
 
     objective = lambda p: score(p)[1]
@@ -687,15 +649,12 @@ def fit_joint(part0: Tensor, part1: Tensor, cloud0: Tensor,
     revolute = fits["revolute"]
     best = revolute if beats_slide(revolute) else prismatic
     if hidden is not None and prismatic.backward:
-        guess = prismatic.axis * prismatic.amount
-        ask_view = best is revolute and hidden.resolves  # only then does the view evidence decide
-
-        def evidence() -> float | None:  # how much better the turn hides the part than a slide can, m
-            return hidden_translation_cost(hidden, guess) - hidden_rotation_cost(hidden, revolute) if ask_view else None
-
-        (axis, amount, _), margin = both(lambda: fit_hidden_translation(hidden, guess), evidence)
+        ask_view = best is revolute and hidden.resolves  # only then does the turn's view cost decide
+        (axis, amount, slide_cost), turn_cost = both(
+            lambda: fit_hidden_translation(hidden, prismatic.axis * prismatic.amount),
+            lambda: hidden_rotation_cost(hidden, revolute) if ask_view else None)
         fits["prismatic"] = replace(prismatic, axis=axis.to(prismatic.axis.dtype), amount=amount)
-        turn_stands = best is revolute and (not ask_view or margin > VIEW_EVIDENCE * hidden.tolerance_m)
+        turn_stands = best is revolute and (not ask_view or slide_cost - turn_cost > VIEW_EVIDENCE * hidden.tolerance_m)
         best = revolute if turn_stands else fits["prismatic"]
         if best.kind == "prismatic" and len(part0) >= MIN_INITIAL_POINTS:
             turn = _decisive_forward_turn(part0, part1, cloud0, guesses, steps, hidden)

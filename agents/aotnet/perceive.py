@@ -43,7 +43,8 @@ NET_POINTS = 2048
 """Each segmented placement is resampled to this many points before the networks."""
 PERCEPTION_THREADS = 1
 """torch intra-op threads during `perceive` (restored after): batch-1 inference on small clouds gains
-little from more, and on a shared 2-core machine 2 threads measured 20x slower (docs/aotnet.md)."""
+little from more, and on a shared 2-core machine 2 threads measured 20x slower (docs/aotnet.md).
+Independent stages still run side by side, one intra-op thread each (`parallel.both`)."""
 MEMO_SIZE = 8
 """Perceptions `perceive` remembers (least recently used dropped first). Perception is a deterministic
 function of its inputs, and the evaluator runs several policies that read it (aotnet, sac/aot,

@@ -94,6 +94,19 @@ def test_perceive_returns_world_frame_aot_instances(models):
     assert p.num_moving_points >= 50 and p.latency_s > 0
 
 
+@pytest.mark.parametrize("refine_steps", [0, 2])
+def test_perceive_inside_torch_inference_mode_gives_the_same_perception(models, refine_steps):
+    # An evaluation loop may run its policies under torch.inference_mode, which forbids the autograd
+    # that the joint fit and refinement descend with.
+    initial, final, _ = _scene(5)
+    plain = perceive(initial, final, models, refine_steps=refine_steps, memo=False)
+    with torch.inference_mode():
+        inside = perceive(initial.clone(), final.clone(), models, refine_steps=refine_steps, memo=False)
+    assert inside.kinematic.template == plain.kinematic.template
+    assert torch.equal(inside.kinematic.axis, plain.kinematic.axis) and torch.equal(inside.moving_mask, plain.moving_mask)
+    assert torch.equal(inside.geometric.params, plain.geometric.params)
+
+
 @pytest.mark.parametrize("bad, message", [
     (torch.zeros(0, 3), "empty"),
     (torch.tensor([[0.0, float("nan"), 0.0]] * 100), "NaN"),

@@ -138,7 +138,7 @@ def check_cloud(cloud: Tensor, name: str) -> Tensor:
         raise ValueError(f"{name} cloud is empty: render the target object (is the camera pointed at it?)")
     if not torch.isfinite(cloud).all():
         raise ValueError(f"{name} cloud has NaN or inf points: drop invalid depth pixels before perception")
-    return cloud.detach().float().cpu()
+    return cloud.detach().float().cpu().clone()  # a copy: also a normal tensor if given an inference-mode one
 
 
 @torch.no_grad()
@@ -207,7 +207,9 @@ def perceive(initial: Tensor, final: Tensor, model: AOTNetModels | None = None, 
     if key is not None and key in _MEMO:
         _MEMO.move_to_end(key)
         return _MEMO[key][1]
-    with _threads(threads):
+    # The joint fit and refinement descend with autograd, which torch.inference_mode (an evaluation
+    # loop's) forbids; nothing perception returns carries a graph.
+    with torch.inference_mode(False), _threads(threads):
         p = _perceive(initial, final, model, eye, refine_steps, fit_steps)
     if key is not None:
         _MEMO[key] = (model, p)  # holding the model keeps its id (in the key) from being reused
@@ -277,7 +279,7 @@ def _perceive(initial: Tensor, final: Tensor, model: AOTNetModels | None, eye: T
     start = time.perf_counter()
     initial, final = check_cloud(initial, "initial"), check_cloud(final, "final")
     if eye is not None:
-        eye = torch.as_tensor(eye, dtype=torch.float32).reshape(3)
+        eye = torch.as_tensor(eye, dtype=torch.float32).reshape(3).clone()
     seg = segment_moving(initial, final, eye)
     reasons = []
     mask0, mask1 = seg.initial_mask, seg.final_mask

@@ -7,6 +7,7 @@ A developer's tool for changing perception: dump the goal clouds of an evaluatio
     python scripts/perception_cases.py report --clouds runs/dev_clouds.pt [--only OpenDoor] > runs/dev.txt
     python scripts/perception_cases.py report --clouds runs/dev_clouds.pt --json-out runs/dev.jsonl
     python scripts/perception_cases.py view --clouds runs/dev_clouds.pt --key ToggleSwitch:102872 --out runs/switch.png
+    python scripts/perception_cases.py threads --clouds runs/dev_clouds.pt
 
 `dump` takes the `aotnet` episodes of an `evaluate.py` JSON (task, object, joint, seed; its config
 gives the asset source) and saves each reset's clouds, camera position, joint and part mask.
@@ -15,7 +16,9 @@ the pivot error, the estimated motion against the joint's range, the part's true
 points and their IoU; then the totals. `--json-out` also writes those rows as JSON lines, to compare
 two versions of perception instance by instance. `view` draws one instance seen along its true joint
 axis: both clouds near the part, the points segmentation found changed and those it kept as the
-part, and the part's initial points carried by the true and by the perceived joint.
+part, and the part's initial points carried by the true and by the perceived joint. `threads` runs
+`perceive` with its independent stages side by side and one after the other (`agents/aotnet/
+parallel.py`), alternating per instance: whether every answer is the same, and the median calls.
 """
 
 from __future__ import annotations
@@ -61,6 +64,14 @@ class View:
     """The figure (PNG)."""
     radius: float = 0.1
     """Draw the points within this many metres of the true joint's pivot (revolute) or of the part."""
+
+
+@dataclass
+class Threads:
+    clouds: Path
+    """A dump written by `dump`."""
+    rounds: int = 2
+    """Calls per instance and way, alternated (the machine's speed drifts within minutes)."""
 
 
 def dump(cfg: Dump) -> None:
@@ -132,6 +143,48 @@ def report(cfg: Report) -> None:
         cfg.json_out.write_text("".join(line + "\n" for line in lines))
 
 
+def _same_perception(a, b) -> bool:
+    """Whether two `Perception`s give the same answer, to the bit (their latencies aside)."""
+    tensors = [(a.kinematic.axis, b.kinematic.axis), (a.moving_mask, b.moving_mask),
+               (a.final_moving_mask, b.final_moving_mask)]
+    if a.kinematic.pivot is not None or b.kinematic.pivot is not None:
+        tensors.append((a.kinematic.pivot, b.kinematic.pivot))
+    if a.geometric is not None or b.geometric is not None:
+        tensors += [(a.geometric.params, b.geometric.params), (a.geometric.pose, b.geometric.pose)]
+    return (a.kinematic.template == b.kinematic.template and a.kinematic.range_estimate == b.kinematic.range_estimate
+            and a.kinematic.confidence == b.kinematic.confidence and a.fit_cost_m == b.fit_cost_m
+            and all(x is not None and y is not None and torch.equal(x, y) for x, y in tensors))
+
+
+def threads(cfg: Threads) -> None:
+    from agents.aotnet import parallel
+    from agents.aotnet.perceive import load_default_model, perceive
+
+    if cfg.rounds < 1:
+        raise SystemExit(f"--rounds must be >= 1, got {cfg.rounds}")
+    model = load_default_model()
+    rows = torch.load(cfg.clouds)
+    calls = {True: [], False: []}  # PARALLEL -> per instance, the mean call (s)
+    same = 0
+    before = parallel.PARALLEL
+    try:
+        for i, r in enumerate(rows):
+            answers, times = {}, {True: [], False: []}
+            for side_by_side in ((True, False) if i % 2 == 0 else (False, True)) * cfg.rounds:
+                parallel.PARALLEL = side_by_side
+                answers[side_by_side] = perceive(r["initial"], r["final"], model, eye=r["eye"], memo=False)
+                times[side_by_side].append(answers[side_by_side].latency_s)
+            same += _same_perception(answers[True], answers[False])
+            for way in calls:
+                calls[way].append(statistics.mean(times[way]))
+    finally:
+        parallel.PARALLEL = before
+    if rows:
+        ratio = statistics.median(b / a for a, b in zip(calls[False], calls[True]))
+        print(f"identical {same}/{len(rows)}; median call side by side {statistics.median(calls[True]):.4f} s, "
+              f"one after the other {statistics.median(calls[False]):.4f} s; median per-instance ratio {ratio:.3f}")
+
+
 def view(cfg: View) -> None:
     import matplotlib
 
@@ -198,5 +251,5 @@ def view(cfg: View) -> None:
 
 if __name__ == "__main__":
     cfg = tyro.cli(Annotated[Dump, tyro.conf.subcommand("dump")] | Annotated[Report, tyro.conf.subcommand("report")]
-                   | Annotated[View, tyro.conf.subcommand("view")])
-    {Dump: dump, Report: report, View: view}[type(cfg)](cfg)
+                   | Annotated[View, tyro.conf.subcommand("view")] | Annotated[Threads, tyro.conf.subcommand("threads")])
+    {Dump: dump, Report: report, View: view, Threads: threads}[type(cfg)](cfg)

@@ -69,3 +69,20 @@ def test_view_draws_the_instance(dump, tmp_path):
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     with pytest.raises(SystemExit, match="no instance"):
         cases.view(cases.View(clouds=dump, key="no such key", out=out))
+
+
+def test_threads_finds_the_same_perception_both_ways_and_tells_a_different_one(dump, capsys):
+    from dataclasses import replace
+
+    from agents.aotnet import parallel
+    from agents.aotnet.perceive import load_default_model, perceive
+
+    cases = _load_script()
+    cases.threads(cases.Threads(clouds=dump, rounds=1))
+    assert "identical 1/1" in capsys.readouterr().out
+    assert parallel.PARALLEL  # restored
+    (r,) = torch.load(dump)
+    p = perceive(r["initial"], r["final"], load_default_model(), eye=r["eye"], memo=False)
+    assert cases._same_perception(p, p)
+    assert not cases._same_perception(p, replace(p, kinematic=replace(p.kinematic, axis=-p.kinematic.axis)))
+    assert not cases._same_perception(p, replace(p, moving_mask=~p.moving_mask))

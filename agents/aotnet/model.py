@@ -115,11 +115,15 @@ def matched_joint(source: Tensor, matched: Tensor, weight: Tensor, centre: Tenso
 NETS = {"geometric": GeometricNet, "kinematic": KinematicNet}
 
 
-def build(kind: str, encoder: EncoderConfig, correspondence: bool = True) -> nn.Module:
-    """A fresh network; `correspondence`: whether a kinematic net has its correspondence head."""
+def build(kind: str, encoder: EncoderConfig, correspondence: bool = True, names: list[str] | None = None
+          ) -> nn.Module:
+    """A fresh network; `correspondence`: whether a kinematic net has its correspondence head;
+    `names`: its templates (default: the net's own)."""
     if kind not in NETS:
         raise KeyError(f"unknown AOTNet network {kind!r}; valid: {', '.join(NETS)}")
-    return KinematicNet(encoder, correspondence=correspondence) if kind == "kinematic" else NETS[kind](encoder)
+    if kind == "kinematic":
+        return KinematicNet(encoder, names, correspondence)
+    return NETS[kind](encoder, names)
 
 
 def checkpoint_payload(model: nn.Module) -> dict:
@@ -146,8 +150,8 @@ def load_network(path: str | Path) -> nn.Module:
                                 f"`python -m agents.aotnet.train` (see docs/aotnet.md)")
     blob = torch.load(path, map_location="cpu", weights_only=False)
     blob = blob.get("network", blob)  # a training checkpoint nests the payload
-    extra = {"correspondence": blob.get("correspondence", False)} if blob["kind"] == "kinematic" else {}
-    model = NETS[blob["kind"]](EncoderConfig(**blob["encoder"]), blob["names"], **extra)
+    # Kinematic weights from before session 36 say nothing of a correspondence head: they have none.
+    model = build(blob["kind"], EncoderConfig(**blob["encoder"]), blob.get("correspondence", False), blob["names"])
     if blob["kind"] == "geometric" and list(blob["names"]) != aot.geometric_names():
         raise ValueError(f"{path} was trained on templates {blob['names']}, but the AOT library now "
                          f"has {aot.geometric_names()}; retrain with `python -m agents.aotnet.train`")

@@ -36,7 +36,8 @@ from agents.aotnet.encoder import EncoderConfig  # noqa: E402
 from agents.aotnet.losses import geometric_loss, kinematic_loss  # noqa: E402
 from agents.aotnet.metrics import angle_deg, geometric_metrics, kinematic_metrics, mask_iou, point_line_distance  # noqa: E402
 from agents.aotnet.model import build  # noqa: E402
-from agents.aotnet.perceive import PERCEPTION_THREADS, WEIGHTS_DIR, load_default_model, network_joints, perceive  # noqa: E402
+from agents.aotnet.perceive import (PERCEPTION_THREADS, WEIGHTS_DIR, load_default_model, network_joints,  # noqa: E402
+                                     perceive, preferred)
 from agents.aotnet.refine import refine, refine_joint  # noqa: E402
 from agents.provenance import git_commit, run_record  # noqa: E402
 
@@ -371,7 +372,7 @@ def _network_row(net, part0, part1, true_type: str, axis, pivot) -> dict:
         return {}
     joints = network_joints(net, part0, part1)
     est = joints[true_type]
-    row = {"network_type_correct": max(joints.values(), key=lambda k: k.confidence).template == true_type}
+    row = {"network_type_correct": preferred(joints).template == true_type}
     if true_type == "revolute":
         row["network_axis_error_deg"] = float(angle_deg(est.axis[None], axis[None], signed=False)[0])
         row["network_pivot_error_m"] = float(point_line_distance(est.pivot[None], pivot[None], axis[None])[0])

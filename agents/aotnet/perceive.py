@@ -155,12 +155,16 @@ def network_joints(net: KinematicNet, part0: Tensor, part1: Tensor) -> dict[str,
                                       float(out[p + "amount"][0, 1]))}
 
 
+def preferred(joints: dict[str, KinematicAOT]) -> KinematicAOT:
+    """Of `network_joints`' estimates, the template the classifier prefers (a tie goes to revolute)."""
+    return max(joints.values(), key=lambda k: k.confidence)
+
+
 def _kinematics(net: KinematicNet, part0: Tensor, part1: Tensor) -> KinematicAOT:
     """The net's estimate of the template its classifier prefers (the joint fit's start for that
     template). Starting the fit from a correspondence net's estimate of both templates, or of the
     preferred one, each lost joint types on the dumped env clouds (docs/aotnet.md, "Shipped weights")."""
-    joints = network_joints(net, part0, part1)
-    return max(joints.values(), key=lambda k: k.confidence)  # a tie goes to revolute, as argmax did
+    return preferred(network_joints(net, part0, part1))
 
 
 def _geometry(net: GeometricNet, part: Tensor, refine_steps: int) -> GeometricAOT:
@@ -306,5 +310,5 @@ def _perceive(initial: Tensor, final: Tensor, model: AOTNetModels | None, eye: T
                       mask0, mask1, net_kin, costs)
 
 
-__all__ = ["perceive", "load_default_model", "network_joints", "Perception", "KinematicAOT", "GeometricAOT",
-           "AOTNetModels", "KINEMATIC_NAMES", "WEIGHTS_DIR"]
+__all__ = ["perceive", "load_default_model", "network_joints", "preferred", "Perception", "KinematicAOT",
+           "GeometricAOT", "AOTNetModels", "KINEMATIC_NAMES", "WEIGHTS_DIR"]

@@ -392,7 +392,7 @@ def _grip_top_and_thickness(support: np.ndarray, center: np.ndarray, outward: np
     d = support - center
     near = (np.abs(d @ grip) < FINGER_PAD_HALF_WIDTH_M) & (np.abs(d @ closing) < MAX_PINCH_WIDTH_M / 2)
     h = np.sort(support[near] @ outward)[::-1]
-    if len(h) < 2:
+    if len(h) == 0:
         return None
     gaps = np.flatnonzero(-np.diff(h) > GRIP_GAP_M)
     return float(h[0]), float(h[0] - (h[gaps[0]] if len(gaps) else h[-1]))
@@ -400,6 +400,15 @@ def _grip_top_and_thickness(support: np.ndarray, center: np.ndarray, outward: np
 
 FINGER_PAD_HALF_WIDTH_M = 0.011
 """Half the width of a Panda finger pad (TCP x)."""
+
+
+def _misses_grip(found: tuple[float, float] | None, top_floor: float) -> bool:
+    """Whether a pinch window (`_grip_top_and_thickness`' answer) holds nothing of the grip: no point,
+    or only points deeper than the fingers reach (`FINGER_DEPTH_M`) below the grip's front-most one
+    (`top_floor`, m along the outward direction): the face behind a bar handle whose sparse points
+    fell outside the pads. (Points of the grip itself can lie deeper than its top band: a bar seen
+    at a slant shows its side.)"""
+    return found is None or found[0] < top_floor
 
 
 def _grip_continues_past_fingers(support: np.ndarray, center: np.ndarray, outward: np.ndarray, closing: np.ndarray,
@@ -456,6 +465,7 @@ def _pinches(region: np.ndarray, outward: np.ndarray, kin: KinematicModel,
             return _pinches(top, outward, kin, under, band / 2)
         return []
     long_axis, short_axis, _ = _in_plane_axes(top, outward)
+    top_floor = h.max() - FINGER_DEPTH_M  # a window whose highest point lies deeper sees no grip
     # Sampled sparser than the finger pads are wide, along the grip's length (its points' median gap).
     sparse = float(np.median(np.diff(np.sort(top @ long_axis)))) > 2 * FINGER_PAD_HALF_WIDTH_M
     closings = [short_axis, long_axis]
@@ -480,13 +490,13 @@ def _pinches(region: np.ndarray, outward: np.ndarray, kin: KinematicModel,
                 centers += ends
         for center in centers:
             found = _grip_top_and_thickness(under, center, outward, closing, grip)
-            if found is None and sparse:
-                # Nothing observed between the pads there because the grip's points lie farther
-                # apart than the pads are wide: centre on its nearest observed point. (On a densely
-                # sampled grip an empty window is a real gap, and the pinch is dropped.)
+            if _misses_grip(found, top_floor) and sparse:
+                # Nothing of the grip observed between the pads there because its points lie
+                # farther apart than the pads are wide: centre on its nearest observed point. (On a
+                # densely sampled grip such a window is a real gap, and the pinch is dropped.)
                 center = top[np.argmin(np.linalg.norm(top - center, axis=1))]
                 found = _grip_top_and_thickness(under, center, outward, closing, grip)
-            if found is None:
+            if _misses_grip(found, top_floor):
                 continue
             top_h, thickness = found
             depth = np.clip(thickness / 2, MIN_FINGER_DEPTH_M, FINGER_DEPTH_M)

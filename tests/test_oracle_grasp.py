@@ -183,6 +183,32 @@ def test_a_handle_beside_a_rim_is_found_on_a_sparse_cloud(monkeypatch):
     assert not bar_pinches()
 
 
+def test_a_vertical_bar_seen_as_a_few_points_is_pinched_across_not_along():
+    # A camera cloud of a door facing -x at the env's density (3 cm apart), with a vertical bar
+    # handle 4 cm proud that got three points 3.5 cm apart, one above the other, and hides the face
+    # behind it (table door proc_Door_100002 and fridge proc_Refrigerator_100000 show such bars).
+    # A pinch across the bar (closing along y) has one bar point between its pads; a pinch along it
+    # (closing along z) has two, but holds nothing. Between the bar's points a window sees only
+    # the face: that is no pinch of the bar.
+    from agents.oracle import _pinches
+
+    face = box_surface((-0.02, 0.0, 0.5), (0.0, 0.5, 1.5), step=0.03)
+    face = face[face[:, 0] < -0.019]
+    behind_bar = (np.abs(face[:, 1] - 0.45) < 0.035) & (face[:, 2] > 0.95) & (face[:, 2] < 1.06)
+    face = face[~behind_bar]
+    bar = np.array([[-0.06, 0.45, 0.97], [-0.06, 0.451, 1.005], [-0.06, 0.449, 1.04]])
+    kin = KinematicModel("revolute", np.array([0.0, 0.0, 1.0]), np.array([0.0, 0.0, 1.0]), 1.5)
+    part, outward = np.concatenate([face, bar]), np.array([-1.0, 0.0, 0.0])
+    g = ground_grasp(part, kin, front=outward)
+    assert g.kind == "handle"
+    assert abs(g.grasp[:3, 1] @ [0.0, 0.0, 1.0]) < 0.1  # closing across the bar
+    assert np.linalg.norm(bar[:, 1:] - g.grasp[1:3, 3], axis=1).min() < 0.005  # centred on a bar point
+    pinches = [pose for pose, _ in _pinches(bar, outward, kin, part)]
+    assert pinches
+    for pose in pinches:  # every pinch's fingers wrap the bar, none closes on the face behind it
+        assert pose[0, 3] < -0.05
+
+
 def test_a_bar_beside_a_face_nearly_as_proud_is_pinched_from_a_shallower_top(monkeypatch):
     # A door facing -x with a vertical bar 4 cm proud (on a gap) whose top end touches a ring 8 mm
     # less proud (a washing-machine door's face around its handle). Within the 12 mm band the top is
@@ -641,22 +667,42 @@ def _door_as_a_camera_sees_it():
 
 
 def test_a_pinch_through_the_parts_own_sparse_face_is_backed_off_on_its_resampled_surface():
-    # The bar pinch is planned at the bar's foot, so the open fingers reach into the door's face;
-    # between the face's camera points 3 cm apart that reads as free. Checked against the part's
-    # surface resampled as densely as the oracle's (`part_surface`), it is backed off to where the
-    # fingers clear the face, and no grasp that goes through the face comes first.
+    # A pinch of the bar planned 4 cm deep, so the open fingers reach into the door's face: between
+    # the face's camera points 3 cm apart that reads as free. Checked against the part's surface
+    # resampled as densely as the oracle's (`part_surface`), it is backed off to where the fingers
+    # clear the face.
+    from agents.aotnet.policy import densify_surface
+    from agents.oracle import _least_obstructed_depth
+
+    part, kin = _door_as_a_camera_sees_it()
+    sweep = ControllerConfig().pregrasp_distance
+    dense = densify_surface(part)
+    through = _grasp_pose(np.array([1.0, 0.0, 0.0]), np.array([0.0, 1.0, 0.0]), np.array([-0.014, 0.45, 1.0]))
+    assert gripper_collisions(through, part, sweep) <= COLLISION_TOLERANCE
+    assert gripper_collisions(through, dense, sweep) > COLLISION_TOLERANCE
+    hits, backed = _least_obstructed_depth(through, IndexedPoints(dense), sweep)
+    assert hits <= COLLISION_TOLERANCE
+    assert (backed[:3, 3] - through[:3, 3]) @ through[:3, 2] < -0.005  # backed off along the approach
+
+
+def test_a_pinch_window_that_sees_only_the_face_behind_a_sparse_bar_is_no_pinch_of_it():
+    # The same door: between the bar's three points (7 cm apart) a pinch window across the bar sees
+    # only the face behind it. Such a window was once taken for the grip, and its pinch planned at
+    # the face, through it (the resampled surface then backed it off, above). Now each pinch of the
+    # bar is centred on a bar point, 6 mm under its front, and none of the first grasps goes
+    # through the face, even checked against the camera points alone.
     from agents.aotnet.policy import densify_surface
 
     part, kin = _door_as_a_camera_sees_it()
-    front, sweep = np.array([-1.0, 0.0, 0.0]), ControllerConfig().pregrasp_distance
-    dense = densify_surface(part)
-    through = ground_grasps(part, kin, front)[0]
-    assert gripper_collisions(through.grasp, dense, sweep) > COLLISION_TOLERANCE
-    grasps = ground_grasps(part, kin, front, part_surface=dense)
+    dense, sweep = densify_surface(part), ControllerConfig().pregrasp_distance
+    grasps = ground_grasps(part, kin, np.array([-1.0, 0.0, 0.0]))
+    bar_pinches = [g for g in grasps if g.kind == "handle" and abs(g.grasp[1, 3] - 0.45) < 0.01 and g.grasp[0, 3] < -0.03]
+    assert {round(g.grasp[2, 3], 2) for g in bar_pinches} == {0.93, 1.0, 1.07}
+    for g in bar_pinches:
+        assert g.grasp[0, 3] == pytest.approx(-0.054, abs=1e-6)
+        assert abs(g.grasp[:3, 1] @ [0.0, 0.0, 1.0]) < 0.1  # across the bar
+    assert grasps[0] in bar_pinches
     assert gripper_collisions(grasps[0].grasp, dense, sweep) <= COLLISION_TOLERANCE
-    [bar_pinch] = [g for g in grasps if np.allclose(g.grasp[1:3, 3], through.grasp[1:3, 3], atol=1e-3) and g.grasp[:3, 2] @ through.grasp[:3, 2] > 0.99]
-    assert gripper_collisions(bar_pinch.grasp, dense, sweep) <= COLLISION_TOLERANCE
-    assert (bar_pinch.grasp[:3, 3] - through.grasp[:3, 3]) @ through.grasp[:3, 2] < -0.005  # backed off
 
 
 def _drawer_seen_from_above(seed: int = 0):

@@ -101,7 +101,7 @@ def failed_episodes(results: dict, tasks: str) -> list[dict]:
 
 
 def main(cfg: Config) -> dict:
-    from agents.evaluation import EnvSettings, Job, make_suite_env, run_episode
+    from agents.evaluation import EnvSettings, Job, make_suite_env, resolve_policies, run_episode
     from agents.provenance import run_record
 
     if not cfg.results.is_file():
@@ -115,10 +115,11 @@ def main(cfg: Config) -> dict:
     c = results["config"]
     settings = EnvSettings(asset_source=c["asset_source"], dataset_dir=c["dataset_dir"], split=c["split"],
                            num_points=c.get("num_points"))
+    obs_mode = resolve_policies(["aotnet"])[0].obs_mode  # what the evaluator ran it in
     t0, rows = time.perf_counter(), []
     for e in tqdm(episodes, desc="failed episodes", unit="ep"):
         job = Job("aotnet", e["task"], e["category"], e["object_id"], e["joint"], e["seed"])
-        env = make_suite_env(e["task"], "raw_jp", settings)
+        env = make_suite_env(e["task"], obs_mode, settings)
         try:
             runs = {v: run_episode(env, SwappedAgent(v), job) for v in VARIANTS}
         finally:

@@ -43,7 +43,7 @@ class Config:
     out: Path | None = None
     """Where to write the per-episode openings and the summary (default: print only)."""
     tasks: str = "all"
-    """Comma-separated task names to keep, or `all`."""
+    """Comma-separated task names to keep (as `evaluate.py --tasks` takes them), or `all`."""
     limit: int | None = None
     """At most this many failed episodes (in the JSON's order)."""
 
@@ -95,7 +95,9 @@ def source_of(opened: dict[str, bool]) -> str:
 
 
 def failed_episodes(results: dict, tasks: str) -> list[dict]:
-    keep = None if tasks == "all" else set(tasks.split(","))
+    from agents.evaluation import resolve_tasks
+
+    keep = None if tasks == "all" else set(resolve_tasks(tasks))  # `all`: every task the JSON has, OpenAnyPart too
     return [e for e in results["episodes"] if e["policy"] == "aotnet" and not e["success"]
             and (keep is None or e["task"] in keep)]
 

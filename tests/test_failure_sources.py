@@ -31,6 +31,8 @@ def test_the_swapped_variant_that_opens_names_the_component_that_lost(fs):
 def test_bad_input_is_refused_clearly(fs, tmp_path):
     with pytest.raises(ValueError, match="unknown variant"):
         fs.SwappedAgent("oracle_joint")
+    with pytest.raises(ValueError, match="unknown task 'OpenDor'"):
+        fs.failed_episodes({"episodes": []}, "OpenDor")
     with pytest.raises(FileNotFoundError):
         fs.main(fs.Config(results=tmp_path / "missing.json"))
     (tmp_path / "other.json").write_text(json.dumps({"rows": []}))
